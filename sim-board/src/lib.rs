@@ -40,6 +40,7 @@ pub mod motor;
 pub mod noise;
 pub mod params;
 pub mod pmsm;
+mod rounding;
 pub mod sensors;
 
 pub use delayed::DelayedPwm;

@@ -12,7 +12,8 @@ use crate::inverter::{self, StageState};
 use crate::mechanics::{Gravity, JointMechanics};
 use crate::noise::NoiseSource;
 use crate::params::{ParamError, SimMotorParams};
-use crate::pmsm::{inverse_clarke, park, Discretisation, PmsmElectrical, SubstepOutcome};
+use crate::pmsm::{clarke, inverse_clarke, park, Discretisation, PmsmElectrical, SubstepOutcome};
+use crate::rounding;
 use crate::sensors::{encoder_reading, CurrentAdc};
 
 /// Most electrical sub-steps one call integrates (bounds the work of a huge `dt`).
@@ -71,6 +72,8 @@ pub struct SimMotor {
     discretisation: Discretisation,
     discretised_dt: f32,
     substeps: u32,
+    /// The latest sub-step angle increment ωe·h, rad, and its `(sin, cos)`.
+    rotation: (f32, (f32, f32)),
     stage: StageState,
     duties: [f32; 3],
     pending_duties: [f32; 3],
@@ -122,6 +125,7 @@ impl SimMotor {
             discretisation: Discretisation::new(params.resistance, params.inductance, h),
             discretised_dt: h,
             substeps: 1,
+            rotation: (0.0, (0.0, 1.0)),
             stage: StageState::Off,
             duties: [0.5; 3],
             pending_duties: [0.5; 3],
@@ -345,7 +349,7 @@ impl SimMotor {
     fn electrical_angle_at(&self, joint_angle: f64) -> f32 {
         let theta = self.params.pole_pairs as f64 * self.rotor_angle_at(joint_angle)
             + self.params.encoder_offset as f64;
-        let wrapped = theta - TAU * libm::floor(theta / TAU);
+        let wrapped = theta - TAU * rounding::floor(theta / TAU);
         wrapped as f32
     }
 
@@ -379,26 +383,58 @@ impl SimMotor {
         let discretisation = self.discretisation;
         let mut torque_impulse = 0.0f64; // at the rotor, N·m·s
                                          // The rotor turns at constant speed through the step: the electrical angle at each
-                                         // sub-step's midpoint is the first one turned by ωe·h per sub-step, so one sincos
-                                         // of the first midpoint and one of the increment replace one per sub-step.
+                                         // sub-step's midpoint is the first one turned by ωe·h per sub-step, so one sincos of
+                                         // the first midpoint and one of the increment (kept while ωe·h stays the same) replace
+                                         // one per sub-step.
         let t_mid = 0.5 * h as f64;
         let (mut s, mut c) =
             libm::sincosf(self.electrical_angle_at(self.angle + self.velocity * t_mid));
         let (ds, dc) = if self.substeps > 1 {
-            libm::sincosf(omega_e * h)
+            self.substep_rotation(omega_e * h)
         } else {
             (0.0, 1.0)
         };
-        for _ in 0..self.substeps {
-            let emf = [-omega_e * lambda * s, omega_e * lambda * c];
-            torque_impulse +=
-                self.electrical_substep(bus, emf, (s, c), plant.open_phase, &discretisation);
-            (s, c) = (s * dc + c * ds, c * dc - s * ds);
+        let connected = !plant.open_phase.iter().any(|&open| open);
+        if connected && self.stage != StageState::Off {
+            // Driving or braking with every phase connected: the terminal voltages hold over
+            // the whole period (no diode can change state), so their Clarke transform is
+            // computed once.
+            let terminal = match self.stage {
+                StageState::Drive => self.duties.map(|d| d * bus),
+                _ => [0.0; 3],
+            };
+            let v = clarke(terminal);
+            let r = self.params.resistance;
+            for _ in 0..self.substeps {
+                let emf = [-omega_e * lambda * s, omega_e * lambda * c];
+                let out = self
+                    .electrical
+                    .substep_connected(v, emf, r, &discretisation);
+                torque_impulse += self.book(&out, s, c);
+                (s, c) = (s * dc + c * ds, c * dc - s * ds);
+            }
+        } else {
+            for _ in 0..self.substeps {
+                let emf = [-omega_e * lambda * s, omega_e * lambda * c];
+                torque_impulse +=
+                    self.electrical_substep(bus, emf, (s, c), plant.open_phase, &discretisation);
+                (s, c) = (s * dc + c * ds, c * dc - s * ds);
+            }
         }
         let rotor_torque = torque_impulse / dt as f64;
         self.motor_torque =
             self.params.direction as f64 * self.params.gear_ratio as f64 * rotor_torque;
         self.motor_torque
+    }
+
+    /// `(sin, cos)` of the electrical angle `increment` the rotor turns per sub-step, rad;
+    /// computed again only when the increment changes (the rig holds the joint speed over a
+    /// servo period, so it mostly does not).
+    fn substep_rotation(&mut self, increment: f32) -> (f32, f32) {
+        if increment.to_bits() != self.rotation.0.to_bits() {
+            self.rotation = (increment, libm::sincosf(increment));
+        }
+        self.rotation.1
     }
 
     /// One electrical sub-step with back-EMF `emf` (αβ, V) at electrical angle `(sin, cos)`;

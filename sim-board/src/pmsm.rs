@@ -148,6 +148,9 @@ impl PmsmElectrical {
             }
         }
         let v = clarke(terminal);
+        if open_count == 0 {
+            return self.substep_connected(v, emf, r, d);
+        }
         let mut start = self.current;
         let mut cut_off = 0.0;
         if open_count == 1 {
@@ -163,17 +166,6 @@ impl PmsmElectrical {
             start = [0.0; 2];
         }
         let (end, mean) = match open_count {
-            0 => {
-                let ss = [(v[0] - emf[0]) / r, (v[1] - emf[1]) / r];
-                let dev = [start[0] - ss[0], start[1] - ss[1]];
-                (
-                    [ss[0] + dev[0] * d.decay, ss[1] + dev[1] * d.decay],
-                    [
-                        ss[0] + dev[0] * d.mean_fraction,
-                        ss[1] + dev[1] * d.mean_fraction,
-                    ],
-                )
-            }
             1 => {
                 // The open terminal's voltage does not enter `w·v` (see the module docs).
                 let w = PERPENDICULAR[open_phase];
@@ -195,6 +187,38 @@ impl PmsmElectrical {
             copper_loss: 1.5 * r * mean_square * d.h,
             converted: 1.5 * dot(emf, mean) * d.h,
             cut_off,
+        }
+    }
+
+    /// Advances one sub-step with all three phases connected to terminal voltages whose
+    /// Clarke transform is `v` (αβ, V), back-EMF `emf` (αβ, V, held over the sub-step) and
+    /// resistance `r` (Ω). The same as [`PmsmElectrical::substep`] with no open leg; the
+    /// emulation's hot path calls it directly with `v` computed once per PWM period.
+    #[inline]
+    pub fn substep_connected(
+        &mut self,
+        v: [f32; 2],
+        emf: [f32; 2],
+        r: f32,
+        d: &Discretisation,
+    ) -> SubstepOutcome {
+        let start = self.current;
+        let ss = [(v[0] - emf[0]) / r, (v[1] - emf[1]) / r];
+        let dev = [start[0] - ss[0], start[1] - ss[1]];
+        let end = [ss[0] + dev[0] * d.decay, ss[1] + dev[1] * d.decay];
+        let mean = [
+            ss[0] + dev[0] * d.mean_fraction,
+            ss[1] + dev[1] * d.mean_fraction,
+        ];
+        self.current = end;
+        let mean_square = (dot(start, start) + dot(start, end) + dot(end, end)) * (1.0 / 3.0);
+        SubstepOutcome {
+            duration: d.h,
+            mean_current: mean,
+            bus_energy: 1.5 * dot(v, mean) * d.h,
+            copper_loss: 1.5 * r * mean_square * d.h,
+            converted: 1.5 * dot(emf, mean) * d.h,
+            cut_off: 0.0,
         }
     }
 

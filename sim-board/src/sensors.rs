@@ -3,6 +3,7 @@
 use core::f64::consts::TAU;
 
 use crate::noise::NoiseSource;
+use crate::rounding::{floor, roundf};
 
 /// A bipolar current-sense channel: gain error, offset, Gaussian noise, then an N-bit
 /// converter over `±range` (readings saturate at the ends of the range).
@@ -40,7 +41,7 @@ impl CurrentAdc {
     pub fn quantise(&self, value: f32) -> f32 {
         let lsb = self.lsb();
         let half = (1i64 << (self.bits - 1)) as f32;
-        let code = libm::roundf(value / lsb);
+        let code = roundf(value / lsb);
         // A NaN input reads as the lowest code, like a railed converter.
         let code = if code >= half - 1.0 {
             half - 1.0
@@ -57,8 +58,8 @@ impl CurrentAdc {
 /// rounded down to a whole count, in `0..TAU`.
 pub fn encoder_reading(rotor_angle: f64, bits: u8) -> f32 {
     let counts = (1u64 << bits) as f64;
-    let turn_fraction = rotor_angle / TAU - libm::floor(rotor_angle / TAU);
-    let mut count = libm::floor(turn_fraction * counts);
+    let turn_fraction = rotor_angle / TAU - floor(rotor_angle / TAU);
+    let mut count = floor(turn_fraction * counts);
     if count.is_nan() || count >= counts {
         count = 0.0; // rounding of a fraction just below 1, or NaN
     }
