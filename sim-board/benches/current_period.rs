@@ -1,36 +1,34 @@
 //! Cost of one emulated 20 kHz current-loop period on the host: the firmware's
 //! `CurrentLoop::step` against a [`SimMotor`] (`step_electrical`, sim-board's default four
-//! electrical sub-steps) and the Gaussian noise generator alone, in ns per call.
+//! electrical sub-steps, and one), and the Gaussian noise generator alone, in ns per call.
 //!
-//! `cargo bench -p hpm-sim-board --bench current_period`
+//! `taskset -c 1 cargo bench -p hpm-sim-board --bench current_period`
 //!
 //! The motor is driven at a q-current reference that reverses every 10 ms while the joint
 //! moves at 0.5 rad/s (the rotor turns, so the back-EMF and the encoder change), as in the
-//! rig's full-electrical mode. No criterion: a plain loop timed by the thread's CPU time, best of five runs.
+//! rig's full-electrical mode. No criterion: short timed runs, and the fastest of many is
+//! reported, which leaves out the time a shared core spent elsewhere. `--once` runs each part
+//! once (for valgrind's instruction counts). A fingerprint of a 5 s run (torque sum, bus
+//! energy) shows whether a change altered the trajectory.
 use std::hint::black_box;
 use std::time::Instant;
-
-/// CPU time this thread has run, s (Linux `/proc/thread-self/schedstat`), so the figure does
-/// not count time the thread waited for a shared core; wall time elsewhere.
-fn cpu_time(wall_start: Instant) -> f64 {
-    std::fs::read_to_string("/proc/thread-self/schedstat")
-        .ok()
-        .and_then(|text| text.split_whitespace().next()?.parse::<f64>().ok())
-        .map_or_else(|| wall_start.elapsed().as_secs_f64(), |ns| ns * 1e-9)
-}
 
 use firmware::current_loop::{CurrentCommand, CurrentLoop, PowerStage};
 use sim_board::noise::NoiseSource;
 use sim_board::{SimMotor, SimMotorParams};
 
-/// PWM periods per run (5 simulated seconds at 20 kHz).
-const PERIODS: u32 = 100_000;
+/// PWM periods of the fingerprint run (5 simulated seconds at 20 kHz).
+const FINGERPRINT_PERIODS: u32 = 100_000;
+/// PWM periods per timed run (0.5 simulated s: a few ms, rarely preempted).
+const TIMED_PERIODS: u32 = 10_000;
+/// Timed runs; the fastest counts.
+const RUNS: usize = 40;
 /// The 20 kHz PWM period, s.
 const DT: f32 = 50e-6;
 
-/// ns per period of the current loop plus the emulated motor (one run), and a fingerprint of
-/// the run (sum of the motor torques and the final bus energy) to spot a changed trajectory.
-fn current_period(substep: Option<f32>) -> (f64, f64, f64) {
+/// Runs `periods` PWM periods of the current loop plus the emulated motor; returns ns per
+/// period and the run's fingerprint (sum of the motor torques, final bus energy in J).
+fn current_period(substep: Option<f32>, periods: u32) -> (f64, f64, f64) {
     let mut params = SimMotorParams::default();
     if let Some(h) = substep {
         params.electrical_max_substep = h;
@@ -44,9 +42,8 @@ fn current_period(substep: Option<f32>) -> (f64, f64, f64) {
     let velocity = 0.5;
     let mut angle = 0.0;
     let mut torque = 0.0;
-    let wall = Instant::now();
-    let t0 = cpu_time(wall);
-    for k in 0..PERIODS {
+    let t0 = Instant::now();
+    for k in 0..periods {
         let iq_ref = if (k / 200) % 2 == 0 { 2.0 } else { -2.0 };
         let cmd = CurrentCommand {
             iq_ref,
@@ -56,45 +53,44 @@ fn current_period(substep: Option<f32>) -> (f64, f64, f64) {
         torque += sim.step_electrical(DT, angle, velocity);
         angle += velocity * DT as f64;
     }
-    let elapsed = cpu_time(wall) - t0;
-    (elapsed * 1e9 / f64::from(PERIODS), torque, sim.energy().bus)
+    let elapsed = t0.elapsed().as_secs_f64();
+    (elapsed * 1e9 / f64::from(periods), torque, sim.energy().bus)
 }
 
-/// ns per Gaussian sample (one run of 4·PERIODS samples).
+/// ns per Gaussian sample (one run of 4·TIMED_PERIODS samples, as many as the ADC and bus
+/// noise draw in that many periods).
 fn gaussian() -> f64 {
     let mut noise = NoiseSource::new(7, 1);
-    let n = 4 * PERIODS;
+    let n = 4 * TIMED_PERIODS;
     let mut sum = 0.0f32;
-    let wall = Instant::now();
-    let t0 = cpu_time(wall);
+    let t0 = Instant::now();
     for _ in 0..n {
         sum += noise.gaussian();
     }
-    let elapsed = cpu_time(wall) - t0;
+    let elapsed = t0.elapsed().as_secs_f64();
     black_box(sum);
     elapsed * 1e9 / f64::from(n)
 }
 
-/// The fastest of five runs of `f`, or of one with the argument `--once` (for running the
-/// bench under valgrind's instruction counters).
-fn best_of_five(f: impl Fn() -> f64) -> f64 {
+/// The fastest of [`RUNS`] runs of `f`, or of one with the argument `--once`.
+fn fastest(f: impl Fn() -> f64) -> f64 {
     let runs = if std::env::args().any(|a| a == "--once") {
         1
     } else {
-        5
+        RUNS
     };
     (0..runs).map(|_| f()).fold(f64::INFINITY, f64::min)
 }
 
 fn main() {
     for (name, substep) in [("4 sub-steps", None), ("1 sub-step ", Some(DT))] {
-        let (_, torque, bus) = current_period(substep);
-        let ns = best_of_five(|| current_period(substep).0);
+        let (_, torque, bus) = current_period(substep, FINGERPRINT_PERIODS);
+        let ns = fastest(|| current_period(substep, TIMED_PERIODS).0);
         println!(
             "current loop + SimMotor, {name}: {ns:7.1} ns per 50 µs period \
              (fingerprint: torque sum {torque:.17e}, bus energy {bus:.17e} J)"
         );
     }
-    let noise = best_of_five(gaussian);
+    let noise = fastest(gaussian);
     println!("NoiseSource::gaussian:                {noise:7.1} ns per sample");
 }

@@ -42,6 +42,7 @@ pub mod params;
 pub mod pmsm;
 mod rounding;
 pub mod sensors;
+pub mod ziggurat;
 
 pub use delayed::DelayedPwm;
 pub use faults::{ActiveFaults, FaultKind, FaultPlan, RandomFaults, ScheduledFault};

@@ -10,7 +10,6 @@ use rand_xoshiro::Xoshiro128PlusPlus;
 #[derive(Debug, Clone)]
 pub struct NoiseSource {
     rng: Xoshiro128PlusPlus,
-    spare_gaussian: Option<f32>,
 }
 
 impl NoiseSource {
@@ -20,7 +19,6 @@ impl NoiseSource {
         let mixed = seed ^ stream.wrapping_mul(0x9E37_79B9_7F4A_7C15);
         Self {
             rng: Xoshiro128PlusPlus::seed_from_u64(mixed),
-            spare_gaussian: None,
         }
     }
 
@@ -41,23 +39,16 @@ impl NoiseSource {
         ((self.rng.next_u32() as u64 * n.max(1) as u64) >> 32) as u32
     }
 
-    /// A standard normal sample (Box–Muller; pairs are used in turn).
+    /// A standard normal sample ([`crate::ziggurat`]: mostly one 32-bit draw each).
+    #[inline]
     pub fn gaussian(&mut self) -> f32 {
-        if let Some(z) = self.spare_gaussian.take() {
-            return z;
-        }
-        // u1 in (0, 1] so ln(u1) is finite.
-        let u1 = 1.0 - self.uniform();
-        let u2 = self.uniform();
-        let r = libm::sqrtf(-2.0 * libm::logf(u1));
-        let (s, c) = libm::sincosf(core::f32::consts::TAU * u2);
-        self.spare_gaussian = Some(r * s);
-        r * c
+        crate::ziggurat::standard_normal(&mut self.rng)
     }
 }
 
 #[cfg(test)]
 mod tests {
+    extern crate std;
     use super::*;
 
     #[test]
@@ -93,5 +84,48 @@ mod tests {
         let var = sum2 / count as f64 - mean * mean;
         assert!(mean.abs() < 0.03, "mean {mean}");
         assert!((var - 1.0).abs() < 0.04, "variance {var}");
+    }
+
+    #[test]
+    fn gaussian_follows_the_normal_distribution() {
+        // Kolmogorov–Smirnov distance to Φ on a fine grid, and the two-sided tail shares
+        // at 1, 2, 3 and beyond the ziggurat's tail start (3.44), from 2·10⁶ samples.
+        let mut n = NoiseSource::new(3, 1);
+        let count = 2_000_000usize;
+        let edges: [f64; 4] = [1.0, 2.0, 3.0, crate::ziggurat::TAIL_START];
+        let mut beyond = [0usize; 4];
+        const BINS: usize = 800; // 0.01 wide, -4..4
+        let mut histogram = [0usize; BINS + 2];
+        for _ in 0..count {
+            let x = f64::from(n.gaussian());
+            for (b, e) in beyond.iter_mut().zip(edges) {
+                if x.abs() > e {
+                    *b += 1;
+                }
+            }
+            let bin = ((x + 4.0) * 100.0).floor();
+            let bin = if bin < 0.0 {
+                0
+            } else {
+                (bin as usize + 1).min(BINS + 1)
+            };
+            histogram[bin] += 1;
+        }
+        let phi = |x: f64| 0.5 * libm::erfc(-x / core::f64::consts::SQRT_2);
+        let (mut cumulative, mut ks) = (0usize, 0.0f64);
+        for (i, &h) in histogram.iter().enumerate().take(BINS + 1) {
+            cumulative += h;
+            let x = -4.0 + i as f64 * 0.01;
+            ks = ks.max((cumulative as f64 / count as f64 - phi(x)).abs());
+        }
+        std::println!("gaussian KS distance {ks:.2e} (bound 1.5e-3)");
+        assert!(ks < 1.5e-3, "KS distance {ks}");
+        for (b, e) in beyond.iter().zip(edges) {
+            let expected = 2.0 * (1.0 - phi(e));
+            let share = *b as f64 / count as f64;
+            let sigma = (expected * (1.0 - expected) / count as f64).sqrt();
+            std::println!("P(|z| > {e:.2}) = {share:.5}, expected {expected:.5} ± {sigma:.5}");
+            assert!((share - expected).abs() < 5.0 * sigma, "tail beyond {e}");
+        }
     }
 }
