@@ -3,7 +3,10 @@
 //! operator, driven through the protocol by the relay stand-in. Simulated seconds per wall
 //! second, for the full electrical emulation and for the ideal current loop.
 //!
-//! `cargo run --release -p hpm-hil-mock --example rig_speed [-- SECONDS [TASK]]`
+//! `cargo run --release -p hpm-hil-mock --example rig_speed [-- SECONDS [TASK [MODE]]]`
+//!
+//! MODE (default all) is one of `full`, `full-1` (one electrical sub-step per PWM period),
+//! `ideal`, to time or profile one mode alone.
 //!
 //! Two measurements per mode:
 //! - *one thread*: the rig core and the relay ([`hil_mock::relay::Teleop`]) stepped in
@@ -151,7 +154,14 @@ fn main() -> anyhow::Result<()> {
         robot.boards.servo_hz,
         task.name
     );
-    for ideal in [Mode::Full, Mode::FullOneSubstep, Mode::Ideal] {
+    let modes: Vec<Mode> = match args.next().as_deref() {
+        None | Some("all") => vec![Mode::Full, Mode::FullOneSubstep, Mode::Ideal],
+        Some("full") => vec![Mode::Full],
+        Some("full-1") => vec![Mode::FullOneSubstep],
+        Some("ideal") => vec![Mode::Ideal],
+        Some(other) => anyhow::bail!("unknown mode {other:?}: use all, full, full-1 or ideal"),
+    };
+    for ideal in modes {
         println!("{}", options(ideal).describe());
         one_thread(&robot, &task, ideal, seconds)?;
         in_process(&robot, &task, ideal, seconds)?;

@@ -6,6 +6,7 @@ use core::f64::consts::TAU;
 use firmware::hardware::{
     BusVoltage, CurrentSense, CycleCounter, Encoder, EncoderError, GateDriver, PhasePwm,
 };
+use firmware::math;
 
 use crate::faults::{ActiveFaults, FaultPlan};
 use crate::inverter::{self, StageState};
@@ -93,6 +94,8 @@ pub struct SimMotor {
     encoder_failure: Option<EncoderError>,
     encoder_frozen: Option<f32>,
     last_encoder: f32,
+    /// The joint angle `last_encoder` was read at, rad (NaN: none yet).
+    last_encoder_at: f64,
     motor_torque: f64,
     energy: EnergyLedger,
 }
@@ -145,6 +148,7 @@ impl SimMotor {
             encoder_failure: None,
             encoder_frozen: None,
             last_encoder: 0.0,
+            last_encoder_at: f64::NAN,
             motor_torque: 0.0,
             energy: EnergyLedger::default(),
         };
@@ -388,7 +392,7 @@ impl SimMotor {
                                          // one per sub-step.
         let t_mid = 0.5 * h as f64;
         let (mut s, mut c) =
-            libm::sincosf(self.electrical_angle_at(self.angle + self.velocity * t_mid));
+            math::sin_cos(self.electrical_angle_at(self.angle + self.velocity * t_mid));
         let (ds, dc) = if self.substeps > 1 {
             self.substep_rotation(omega_e * h)
         } else {
@@ -537,6 +541,7 @@ impl SimMotor {
         } else {
             self.encoder_frozen = None;
             self.last_encoder = encoder_reading(self.rotor_angle(), self.params.encoder_bits);
+            self.last_encoder_at = self.angle;
         }
     }
 }
@@ -592,6 +597,10 @@ impl Encoder for SimMotor {
         }
         if let Some(frozen) = self.encoder_frozen {
             return Ok(frozen);
+        }
+        // The joint has not moved since the sensors were sampled: the same reading.
+        if self.angle.to_bits() == self.last_encoder_at.to_bits() {
+            return Ok(self.last_encoder);
         }
         Ok(encoder_reading(
             self.rotor_angle(),

@@ -23,11 +23,13 @@ pub struct CurrentAdc {
 
 impl CurrentAdc {
     /// One quantisation step, A.
+    #[inline]
     pub fn lsb(&self) -> f32 {
         2.0 * self.range / (1u32 << self.bits) as f32
     }
 
     /// The reading of true current `current`, A, drawing noise from `noise`.
+    #[inline]
     pub fn sample(&self, current: f32, noise: &mut NoiseSource) -> f32 {
         let noisy = if self.noise_std > 0.0 {
             self.gain * current + self.offset + self.noise_std * noise.gaussian()
@@ -38,6 +40,7 @@ impl CurrentAdc {
     }
 
     /// `value`, A, rounded to the nearest code and clamped to the converter's codes.
+    #[inline]
     pub fn quantise(&self, value: f32) -> f32 {
         let lsb = self.lsb();
         let half = (1i64 << (self.bits - 1)) as f32;
