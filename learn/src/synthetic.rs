@@ -1,6 +1,6 @@
 //! Networks with seeded random weights, for tests and benchmarks at any size (no training).
 
-use crate::kernels::{Activation, Dense, LstmLayer, LstmStack, Mlp};
+use crate::kernels::{Activation, Dense, LstmLayer, LstmStack, Mlp, Precision};
 use rand_core::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 
@@ -176,8 +176,18 @@ impl RandomWeights {
         }
     }
 
-    /// A learning-based planner of size `s`.
+    /// A learning-based planner of size `s` (f32 weights).
     pub fn learning(&mut self, s: &Sizes, limits: OutputLimits) -> LearningPlanner {
+        self.learning_in(s, limits, Precision::F32)
+    }
+
+    /// A learning-based planner of size `s` whose primitive bank is stored in `precision`.
+    pub fn learning_in(
+        &mut self,
+        s: &Sizes,
+        limits: OutputLimits,
+        precision: Precision,
+    ) -> LearningPlanner {
         let d = s.dim();
         let upper = self.lstm(
             d,
@@ -185,7 +195,11 @@ impl RandomWeights {
             s.upper_layers,
             s.horizon * d + s.primitives,
         );
-        let prims = self.primitives(s);
+        let prims = self
+            .primitives(s)
+            .into_iter()
+            .map(|m| m.with_precision(precision))
+            .collect();
         match LearningPlanner::new(upper, prims, Normaliser::identity(d), limits) {
             Ok(p) => p,
             Err(e) => unreachable!("sizes are consistent by construction: {e}"),

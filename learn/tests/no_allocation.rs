@@ -1,6 +1,7 @@
 //! Every planner's `update` allocates nothing: a counting global allocator in this test binary
 //! counts allocations made by the test thread between two marks.
 
+use learn::kernels::Precision;
 use learn::planner::{OutputLimits, Planner, SamplingConfig};
 use learn::synthetic::{RandomWeights, Sizes};
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -81,6 +82,26 @@ fn no_planner_allocates_per_update() {
                 .expect("valid"),
         ),
     ];
+    // The reduced-precision primitive banks run other kernels: they must not allocate either.
+    for precision in [Precision::Bf16, Precision::Int8] {
+        let cfg = SamplingConfig {
+            primitive_precision: precision,
+            ..SamplingConfig::default()
+        };
+        planners.push(Box::new(
+            rw.sampling(&s, OutputLimits::unbounded(d), cfg.clone())
+                .expect("valid"),
+        ));
+        planners.push(Box::new(
+            rw.playback(&s, &traj, OutputLimits::unbounded(d), cfg)
+                .expect("valid"),
+        ));
+        planners.push(Box::new(rw.learning_in(
+            &s,
+            OutputLimits::unbounded(d),
+            precision,
+        )));
+    }
     for p in planners.iter_mut() {
         check(p.as_mut(), d);
     }

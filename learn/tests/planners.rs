@@ -227,3 +227,70 @@ fn invalid_sampling_config_is_rejected_naming_the_field() {
         .expect_err("top_m = 0 is invalid");
     assert!(err.to_string().contains("top_m"), "{err}");
 }
+
+/// The MC-MPC planners with a bf16 or int8 primitive bank: every command finite and inside
+/// limits that are not binding all the time, proportions summing to 1, and the command within
+/// the noise std (0.1) of the f32 planner's with the same seed (same noise stream).
+#[test]
+fn reduced_precision_banks_give_finite_in_limit_commands() {
+    use learn::kernels::Precision;
+    let s = Sizes::tiny();
+    let d = s.dim();
+    let limits = OutputLimits {
+        lower: vec![-1.5; d],
+        upper: vec![1.5; d],
+    };
+    let traj: Vec<f32> = (0..30 * d).map(|k| (k as f32 * 0.05).cos()).collect();
+    let build = |precision: Precision, playback: bool| -> Box<dyn Planner> {
+        let mut rw = RandomWeights::new(5);
+        let cfg = SamplingConfig {
+            seed: 9,
+            primitive_precision: precision,
+            ..SamplingConfig::default()
+        };
+        if playback {
+            Box::new(rw.playback(&s, &traj, limits.clone(), cfg).expect("valid"))
+        } else {
+            Box::new(rw.sampling(&s, limits.clone(), cfg).expect("valid"))
+        }
+    };
+    for playback in [false, true] {
+        for precision in [Precision::Bf16, Precision::Int8] {
+            let mut p = build(precision, playback);
+            let mut reference = build(Precision::F32, playback);
+            let (mut out, mut want) = (vec![0.0; d], vec![0.0; d]);
+            let mut worst = 0.0f32;
+            for k in 0..40 {
+                let f = follower(k, d);
+                let sum: f32 = p
+                    .update(&f, &mut out)
+                    .expect("valid")
+                    .primitives
+                    .iter()
+                    .sum();
+                assert!((sum - 1.0).abs() < 1e-4, "proportions sum {sum}");
+                reference.update(&f, &mut want).expect("valid");
+                for (c, v) in out.iter().enumerate() {
+                    assert!(v.is_finite(), "{} {precision:?}: {out:?}", p.name());
+                    assert!(
+                        *v >= limits.lower[c] && *v <= limits.upper[c],
+                        "{} {precision:?}: channel {c} = {v} outside the limits",
+                        p.name()
+                    );
+                }
+                for (a, b) in out.iter().zip(&want) {
+                    worst = worst.max((a - b).abs());
+                }
+            }
+            let st = p.stats();
+            println!(
+                "{} {precision:?}: 40 updates, {} clamped, max |command − f32 command| \
+                 {worst:.3} (bound 0.1, the noise std; identity normalisation)",
+                p.name(),
+                st.clamped
+            );
+            assert!(st.clamped < 40, "limits bound every update: test too weak");
+            assert!(worst <= 0.1);
+        }
+    }
+}

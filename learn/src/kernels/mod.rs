@@ -1,4 +1,5 @@
-//! Allocation-free f32 inference kernels (dense, MLP, stacked LSTM) run from exported weights.
+//! Allocation-free inference kernels (dense, MLP, stacked LSTM) run from exported weights:
+//! f32 compute, weights stored panel-packed as f32, bf16 or int8 (see [`dense`]).
 
 pub mod dense;
 pub mod isa;

@@ -26,8 +26,10 @@ pub struct SamplingConfig {
     pub gamma: f32,
     /// Seed of the noise stream; same seed and inputs ⇒ same commands.
     pub seed: u64,
-    /// Storage precision of the primitive bank's weights (bf16 halves the bytes streamed per
-    /// update at ~3 significant digits per weight).
+    /// Storage precision of the primitive bank's weights: `f32` (default, equal to burn),
+    /// `bf16` (half the bytes streamed per update, ~3 significant digits per weight) or `int8`
+    /// (a quarter, one scale per output channel). Compute stays f32; noise is still added after
+    /// the network.
     pub primitive_precision: Precision,
 }
 

@@ -17,7 +17,7 @@ pub use baseline::BaselinePlanner;
 pub use config::SamplingConfig;
 pub use guard::{OutputGuard, OutputLimits, PlannerStats};
 pub use learning::LearningPlanner;
-pub use sampling::SamplingPlanner;
+pub use sampling::{PhaseTimes, SamplingPlanner};
 pub use weighting::{weigh_samples, Temperature, WeightOutcome};
 
 use crate::error::PlanError;

@@ -18,6 +18,23 @@ use crate::normalise::Normaliser;
 use rand_core::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 use rand_xoshiro::Xoshiro256PlusPlus;
+use std::time::Instant;
+
+/// Wall-clock time of each phase of the last update, seconds (for benchmarks; measuring costs
+/// six clock reads per update).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PhaseTimes {
+    /// Normalising `F(k)` and the plan: the upper LSTM step (sampling) or the playback lookup.
+    pub plan: f64,
+    /// The primitive bank: every lower MLP once.
+    pub primitives: f64,
+    /// Noise: the `P·S` samples and the L-to-F input rows.
+    pub noise: f64,
+    /// The L-to-F MLP over all samples (one batch).
+    pub l_to_f: f64,
+    /// Costs, weights and the weighted command.
+    pub weighting: f64,
+}
 
 /// Where the target follower state comes from.
 #[derive(Debug, Clone)]
@@ -54,6 +71,7 @@ pub struct SamplingPlanner {
     proportions: Vec<f32>,
     out_norm: Vec<f32>,
     last_outcome: WeightOutcome,
+    phases: PhaseTimes,
 }
 
 impl SamplingPlanner {
@@ -178,6 +196,7 @@ impl SamplingPlanner {
             out_norm: vec![0.0; d],
             guard: OutputGuard::new(limits),
             last_outcome: WeightOutcome::NoFiniteCost,
+            phases: PhaseTimes::default(),
             primitives,
             l_to_f,
             norm,
@@ -193,6 +212,11 @@ impl SamplingPlanner {
     /// How the last update's samples were weighted.
     pub fn last_outcome(&self) -> WeightOutcome {
         self.last_outcome
+    }
+
+    /// Time spent in each phase of the last update.
+    pub fn last_phase_times(&self) -> PhaseTimes {
+        self.phases
     }
 
     /// Per-sample weights of the last update (`P·S`, primitive-major).
@@ -253,8 +277,10 @@ impl Planner for SamplingPlanner {
         let d = self.norm.dim();
         let j = d / 3;
         let s_per = self.config.samples_per_primitive;
+        let t0 = Instant::now();
         self.norm.normalise(follower, &mut self.lower_in[..d]);
         self.plan();
+        let t1 = Instant::now();
 
         // 1. Each primitive once.
         for (mlp, out) in self
@@ -264,6 +290,8 @@ impl Planner for SamplingPlanner {
         {
             mlp.forward(&self.lower_in, 1, out);
         }
+
+        let t2 = Instant::now();
 
         // 2. Samples = primitive output + noise, and the L-to-F batch `[F(k), sample]`.
         let sigma = self.config.noise_std;
@@ -287,7 +315,9 @@ impl Planner for SamplingPlanner {
             }
         }
         let n = self.primitives.len() * s_per;
+        let t3 = Instant::now();
         self.l_to_f.forward(&self.ltof_in, n, &mut self.ltof_out);
+        let t4 = Instant::now();
 
         // 3. Costs against the target F(k+1) (the plan's first state).
         let target = &self.lower_in[d..2 * d];
@@ -343,6 +373,14 @@ impl Planner for SamplingPlanner {
         }
         self.guard
             .finish(&self.out_norm, &self.norm, follower, out_leader);
+        let t5 = Instant::now();
+        self.phases = PhaseTimes {
+            plan: (t1 - t0).as_secs_f64(),
+            primitives: (t2 - t1).as_secs_f64(),
+            noise: (t3 - t2).as_secs_f64(),
+            l_to_f: (t4 - t3).as_secs_f64(),
+            weighting: (t5 - t4).as_secs_f64(),
+        };
         Ok(Proportions {
             primitives: &self.proportions,
         })
