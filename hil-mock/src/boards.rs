@@ -156,10 +156,11 @@ impl<const J: usize> FullBoard<J> {
     ) -> Result<Self, ParamError> {
         let mut motors = Vec::with_capacity(J);
         for (j, &joint) in info.joints.iter().enumerate() {
-            motors.push(SimMotor::new(
-                motor_params(robot, joint),
-                joint_seed(seed, j),
-            )?);
+            let mut params = motor_params(robot, joint);
+            if let Some(h) = build.electrical_substep {
+                params.electrical_max_substep = h;
+            }
+            motors.push(SimMotor::new(params, joint_seed(seed, j))?);
         }
         let hardware: [SimMotor; J] = motors.try_into().map_err(|_| ParamError::PolePairs)?;
         let divider = (build.current_loop_hz / build.servo_hz.max(1)).max(1);
