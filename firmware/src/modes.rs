@@ -28,12 +28,7 @@ pub enum ArmRefusal {
 
 /// The operating mode an [`ArmMode`] selects.
 pub fn mode_of(arm: ArmMode) -> Mode {
-    match arm {
-        ArmMode::PositionHold => Mode::PositionHold,
-        ArmMode::Torque => Mode::Torque,
-        ArmMode::BilateralFollower => Mode::BilateralFollower,
-        ArmMode::BilateralLeader => Mode::BilateralLeader,
-    }
+    Mode::from(arm)
 }
 
 /// Whether the power stage may drive in `mode` (every mode but Stopped and Fault).

@@ -54,6 +54,11 @@ impl Bilateral {
     /// One servo cycle: waits for telemetry, checks the boards, relays. A fault, a board
     /// out of its mode, or a link lost while armed stops both arms and is returned.
     pub async fn cycle(&mut self) -> Result<(), HostError> {
+        self.step(true).await
+    }
+
+    /// [`Bilateral::cycle`]; with `send` false it only takes telemetry (before arming).
+    async fn step(&mut self, send: bool) -> Result<(), HostError> {
         let notes = self.links.next_cycle().await?;
         for note in notes {
             match note {
@@ -83,12 +88,19 @@ impl Bilateral {
                 return Err(e);
             }
         }
+        if send {
+            self.respond();
+        }
+        self.links.finish_cycle();
+        Ok(())
+    }
+
+    /// Both arms' commands from the present states, sent.
+    fn respond(&mut self) {
         self.coupling.step(&self.links.leader, &self.links.follower);
         self.links.send(ArmSide::Leader, &self.coupling.leader_cmd);
         self.links
             .send(ArmSide::Follower, &self.coupling.follower_cmd);
-        self.links.finish_cycle();
-        Ok(())
     }
 
     fn halt(&mut self) {
@@ -99,62 +111,36 @@ impl Bilateral {
 
     /// Arms both arms and runs the safe start until fully coupled; returns how long it took.
     pub async fn engage(&mut self, options: EngageOptions) -> Result<Duration, HostError> {
+        self.engage_observed(options, |_| {}).await
+    }
+
+    /// [`Bilateral::engage`], calling `on_cycle` after every cycle of the safe start
+    /// (arming, aligning, ramping the gains in), e.g. to show it in a live view.
+    pub async fn engage_observed(
+        &mut self,
+        options: EngageOptions,
+        mut on_cycle: impl FnMut(&Bilateral),
+    ) -> Result<Duration, HostError> {
         let start = Instant::now();
         self.coupling.restart();
-        // References first, so the boards arm onto a command, not onto nothing. Until the
-        // boards are armed, cycles run on the rig's free-running idle ticks (their number
-        // depends on wall time): the safe start stays at its first step meanwhile.
         for _ in 0..3 {
-            self.coupling.restart();
-            self.cycle().await?;
+            self.step(false).await?;
+            on_cycle(self);
         }
-        self.links.arm(ArmSide::Leader, ArmMode::BilateralLeader);
-        self.links
-            .arm(ArmSide::Follower, ArmMode::BilateralFollower);
-        let armed_by = Instant::now() + options.arm_timeout;
-        loop {
-            self.coupling.restart();
-            self.cycle().await?;
-            let ok = self.links.all_in(ArmSide::Leader, Mode::BilateralLeader)
-                && self
-                    .links
-                    .all_in(ArmSide::Follower, Mode::BilateralFollower);
-            if ok {
-                break;
-            }
-            if let Some(e) = self.links.fault() {
-                self.halt();
-                return Err(e);
-            }
-            if Instant::now() > armed_by {
-                let s = self
-                    .links
-                    .boards()
-                    .iter()
-                    .find(|s| {
-                        let want = match s.arm {
-                            ArmSide::Leader => Mode::BilateralLeader,
-                            ArmSide::Follower => Mode::BilateralFollower,
-                        };
-                        s.mode() != Some(want)
-                    })
-                    .map(|s| (s.arm, s.board, s.mode().unwrap_or(Mode::Stopped)));
-                self.halt();
-                let (arm, board, mode) = s.unwrap_or((ArmSide::Leader, 0, Mode::Stopped));
-                return Err(HostError::ArmRefused {
-                    arm,
-                    board,
-                    mode,
-                    timeout: options.arm_timeout,
-                });
-            }
-        }
+        let arms = [
+            (ArmSide::Leader, ArmMode::BilateralLeader),
+            (ArmSide::Follower, ArmMode::BilateralFollower),
+        ];
+        arm_and_wait(&mut self.links, &arms, options.arm_timeout).await?;
+        on_cycle(self);
         self.armed = true;
         self.coupling.restart();
+        self.respond();
         info!("armed; aligning the follower to the leader");
         let aligned_by = Instant::now() + options.align_timeout;
         while self.coupling.phase() != Phase::Coupled {
             self.cycle().await?;
+            on_cycle(self);
             if Instant::now() > aligned_by {
                 let (gap, k) = self
                     .coupling
@@ -184,4 +170,50 @@ impl Bilateral {
         self.coupling.restart();
         self.links.stop_and_wait(limit).await
     }
+}
+
+/// Arms every board of each `(arm, mode)` and takes link events until all of them report
+/// that mode. Nothing is sent to the boards meanwhile: they arm holding where they are (no
+/// stale reference), and the caller's first command answers the first armed telemetry —
+/// which a lockstep rig holds its next tick for, so what follows does not depend on how many
+/// idle ticks the host saw before. A fault or a timeout stops every board and is returned.
+pub(crate) async fn arm_and_wait(
+    links: &mut PairLinks,
+    arms: &[(ArmSide, ArmMode)],
+    timeout: Duration,
+) -> Result<(), HostError> {
+    for &(arm, mode) in arms {
+        links.arm(arm, mode);
+    }
+    let armed_in = |l: &PairLinks| {
+        arms.iter()
+            .all(|&(arm, mode)| l.all_in(arm, Mode::from(mode)))
+    };
+    let armed = links
+        .wait_until(timeout, |l| armed_in(l) || l.fault().is_some())
+        .await?;
+    links.finish_cycle();
+    if let Some(e) = links.fault() {
+        links.stop_all();
+        return Err(e);
+    }
+    if !armed {
+        let (arm, board, mode) = links
+            .boards()
+            .iter()
+            .find_map(|s| {
+                let &(_, want) = arms.iter().find(|(a, _)| *a == s.arm)?;
+                let mode = s.mode().unwrap_or(Mode::Stopped);
+                (mode != Mode::from(want)).then_some((s.arm, s.board, mode))
+            })
+            .unwrap_or((arms[0].0, 0, Mode::Stopped));
+        links.stop_all();
+        return Err(HostError::ArmRefused {
+            arm,
+            board,
+            mode,
+            timeout,
+        });
+    }
+    Ok(())
 }

@@ -70,6 +70,19 @@ pub struct Coupling {
 }
 
 impl Coupling {
+    /// The relay for two arms of `robot`: its joint layout, its gravity model, its servo
+    /// period, default gains.
+    pub fn for_robot(robot: &robot::Robot) -> Coupling {
+        Coupling::new(
+            ArmLayout::of(robot),
+            Chain::from_robot(robot),
+            CouplingOptions {
+                dt: 1.0 / robot.boards.servo_hz as f32,
+                ..Default::default()
+            },
+        )
+    }
+
     /// A relay for arms laid out as `layout`, compensating gravity with `chain`.
     pub fn new(layout: ArmLayout, chain: Chain, options: CouplingOptions) -> Coupling {
         let j = layout.joints();

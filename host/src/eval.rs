@@ -3,7 +3,7 @@
 //! with the success rate and its Wilson 95 % interval.
 
 use crate::bilateral::EngageOptions;
-use crate::coupling::{Coupling, CouplingOptions};
+use crate::coupling::Coupling;
 use crate::execute::Executor;
 use crate::rig::{rig_links, Clock, InProcessRig, RigOptions};
 use crate::state::ArmLayout;
@@ -12,7 +12,7 @@ use hil_mock::success::{Failure, Outcome};
 use hil_mock::task::Task;
 use learn::model::{Model, PlannerKind};
 use learn::planner::SamplingConfig;
-use robot::{Chain, Robot};
+use robot::Robot;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -292,14 +292,7 @@ async fn trial(
         .as_ref()
         .and_then(|g| layout.names.iter().position(|n| n == &g.joint));
     let servo_hz = f64::from(robot.boards.servo_hz);
-    let coupling = Coupling::new(
-        layout,
-        Chain::from_robot(robot),
-        CouplingOptions {
-            dt: (1.0 / servo_hz) as f32,
-            ..Default::default()
-        },
-    );
+    let coupling = Coupling::for_robot(robot);
     let mut exec = Executor::new(links, coupling, planner, model.manifest().decimation);
     let mut result = TrialResult {
         index,

@@ -7,7 +7,7 @@
 //! The planner runs inside the host cycle here, which keeps lockstep runs deterministic; on
 //! hardware in real time the cycle's lateness statistics show whether it keeps up.
 
-use crate::bilateral::EngageOptions;
+use crate::bilateral::{arm_and_wait, EngageOptions};
 use crate::coupling::{Coupling, Phase};
 use crate::error::HostError;
 use crate::link::ArmSide;
@@ -143,6 +143,12 @@ impl Executor {
     /// fault, a follower board out of its mode, or a link lost while armed stops every board
     /// and is returned.
     pub async fn cycle(&mut self, plan: bool) -> Result<(), HostError> {
+        self.step(plan, true).await
+    }
+
+    /// [`Executor::cycle`]; with `send` false the cycle only takes telemetry (the safe start
+    /// before the follower is armed).
+    async fn step(&mut self, plan: bool, send: bool) -> Result<(), HostError> {
         for note in self.links.next_cycle().await? {
             if let LinkNote::Lost { arm, board, reason } = note {
                 warn!(%arm, board, "link lost: {reason}");
@@ -166,11 +172,18 @@ impl Executor {
             self.plan();
         }
         self.tick += 1;
+        if send {
+            self.respond();
+        }
+        self.links.finish_cycle();
+        Ok(())
+    }
+
+    /// The follower's command from the present virtual leader and follower state, sent.
+    fn respond(&mut self) {
         self.coupling.step(&self.leader, &self.links.follower);
         self.links
             .send(ArmSide::Follower, &self.coupling.follower_cmd);
-        self.links.finish_cycle();
-        Ok(())
     }
 
     fn plan(&mut self) {
@@ -245,47 +258,20 @@ impl Executor {
             p.reset();
         }
         self.tick = 0;
-        // Until the follower is armed, cycles run on the rig's free-running idle ticks
-        // (their number depends on wall time): hold the safe start at its first step, so
-        // nothing of that count reaches the armed episode.
+        // Telemetry only until armed (see `arm_and_wait`).
         for _ in 0..3 {
-            self.rest_on_follower();
-            self.cycle(false).await?;
+            self.step(false, false).await?;
         }
-        self.links
-            .arm(ArmSide::Follower, ArmMode::BilateralFollower);
-        let armed_by = Instant::now() + options.arm_timeout;
-        while !self
-            .links
-            .all_in(ArmSide::Follower, Mode::BilateralFollower)
-        {
-            self.rest_on_follower();
-            self.cycle(false).await?;
-            if let Some(e) = self.links.fault() {
-                self.halt();
-                return Err(e);
-            }
-            if Instant::now() > armed_by {
-                let s = self
-                    .links
-                    .boards()
-                    .iter()
-                    .find(|s| {
-                        s.arm == ArmSide::Follower && s.mode() != Some(Mode::BilateralFollower)
-                    })
-                    .map(|s| (s.board, s.mode().unwrap_or(Mode::Stopped)));
-                self.halt();
-                let (board, mode) = s.unwrap_or((0, Mode::Stopped));
-                return Err(HostError::ArmRefused {
-                    arm: ArmSide::Follower,
-                    board,
-                    mode,
-                    timeout: options.arm_timeout,
-                });
-            }
+        let arms = [(ArmSide::Follower, ArmMode::BilateralFollower)];
+        if let Err(e) = arm_and_wait(&mut self.links, &arms, options.arm_timeout).await {
+            self.halt();
+            return Err(e);
         }
         self.armed = true;
+        // The cycle that saw the follower armed sent nothing: answer it now (a lockstep rig
+        // waits for this answer before its next tick).
         self.rest_on_follower();
+        self.respond();
         let coupled_by = Instant::now() + options.align_timeout;
         while self.coupling.phase() != Phase::Coupled {
             self.cycle(false).await?;

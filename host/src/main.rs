@@ -7,7 +7,7 @@
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
 use host::bilateral::{Bilateral, EngageOptions};
-use host::coupling::{Coupling, CouplingOptions};
+use host::coupling::Coupling;
 use host::link::{ArmSide, Connector};
 use host::pair::{LinkOptions, PairLinks};
 use host::setup::{board_ports, connectors, parse_port_list, DEFAULT_BAUD};
@@ -15,7 +15,7 @@ use host::state::ArmLayout;
 use host::task::TaskInfo;
 use host::wire;
 use indicatif::{ProgressBar, ProgressStyle};
-use robot::{Chain, Robot};
+use robot::Robot;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -25,6 +25,7 @@ use tracing::{info, warn};
 
 #[cfg(feature = "rig")]
 mod demo;
+mod run_model;
 
 /// HPM: bilateral teleoperation, demonstration learning and hierarchical proportion models.
 #[derive(Parser)]
@@ -196,6 +197,10 @@ enum Cmd {
     /// train every model, evaluate the four planners on the two validation tasks, report.
     #[cfg(feature = "rig")]
     Demo(demo::DemoArgs),
+    /// A trained model drives the follower: the planner's predicted leader state streamed
+    /// to the follower boards as their bilateral reference, until the task's duration (rig)
+    /// or Ctrl-C.
+    Run(run_model::RunArgs),
     /// Each board's mode, faults, limit flags, link statistics and loop timing.
     Status {
         #[command(flatten)]
@@ -322,6 +327,7 @@ fn main() -> Result<()> {
             #[cfg(feature = "rig")]
             Cmd::Demo(args) => demo::run(args).await,
             Cmd::BenchLink { rig, task, seconds } => bench(rig, task, seconds).await,
+            Cmd::Run(args) => run_model::run(args).await,
             Cmd::Protocol { .. } | Cmd::Plot { .. } => Ok(()),
         }
     })
@@ -373,6 +379,27 @@ struct Setup {
 
 impl Setup {
     async fn open(args: &RigArgs, task: &Path, seed: u64) -> Result<Setup> {
+        Setup::open_scene(args, task, seed, None).await
+    }
+
+    /// As [`Setup::open`], for autonomous execution: an in-process rig runs with no
+    /// operator (the leader parked) and the task's objects of `variant` (None: the
+    /// demonstration objects).
+    async fn open_autonomous(
+        args: &RigArgs,
+        task: &Path,
+        seed: u64,
+        variant: Option<&str>,
+    ) -> Result<Setup> {
+        Setup::open_scene(args, task, seed, Some(variant)).await
+    }
+
+    async fn open_scene(
+        args: &RigArgs,
+        task: &Path,
+        seed: u64,
+        autonomous: Option<Option<&str>>,
+    ) -> Result<Setup> {
         let robot_path = locate(&args.robot);
         let robot = Robot::load(&robot_path)
             .with_context(|| format!("loading robot file {}", robot_path.display()))?;
@@ -402,21 +429,37 @@ impl Setup {
                 options.link_faults =
                     host::rig::LinkFaults::from_arg(f).with_context(|| format!("--faults {f}"))?;
             }
-            info!("in-process rig: {}", options.describe());
-            Some(
-                host::rig::InProcessRig::spawn(&robot_path, &task, options).with_context(|| {
-                    format!(
-                        "starting the in-process rig ({} / {})",
-                        robot_path.display(),
-                        task.display()
-                    )
-                })?,
-            )
+            let context = || {
+                format!(
+                    "starting the in-process rig ({} / {})",
+                    robot_path.display(),
+                    task.display()
+                )
+            };
+            let rig = match autonomous {
+                None => {
+                    info!("in-process rig: {}", options.describe());
+                    host::rig::InProcessRig::spawn(&robot_path, &task, options)
+                }
+                Some(variant) => {
+                    options.operator = false;
+                    info!("in-process rig, no operator: {}", options.describe());
+                    let mut scene = hil_mock::task::Task::load(&task)
+                        .with_context(|| format!("reading task file {}", task.display()))?;
+                    if let Some(v) = variant {
+                        scene = scene
+                            .with_variant(v)
+                            .with_context(|| format!("task {}: variant {v}", task.display()))?;
+                    }
+                    host::rig::InProcessRig::spawn_task(robot.clone(), scene, options)
+                }
+            };
+            Some(rig.with_context(context)?)
         } else {
             None
         };
         #[cfg(not(feature = "rig"))]
-        let _ = (task, seed, needs_rig);
+        let _ = (task, seed, needs_rig, autonomous);
         let conns = connectors(
             ports,
             args.baud,
@@ -451,22 +494,19 @@ impl Setup {
         })
     }
 
-    fn bilateral(self) -> (Robot, Bilateral, RigSlot) {
-        let chain = Chain::from_robot(&self.robot);
-        let dt = 1.0 / self.robot.boards.servo_hz as f32;
-        let coupling = Coupling::new(
-            ArmLayout::of(&self.robot),
-            chain,
-            CouplingOptions {
-                dt,
-                ..Default::default()
-            },
-        );
+    /// The robot, the links and the rig (if any), apart.
+    fn split(self) -> (Robot, PairLinks, RigSlot) {
         #[cfg(feature = "rig")]
         let slot = RigSlot(self.rig);
         #[cfg(not(feature = "rig"))]
         let slot = RigSlot;
-        (self.robot, Bilateral::new(self.links, coupling), slot)
+        (self.robot, self.links, slot)
+    }
+
+    fn bilateral(self) -> (Robot, Bilateral, RigSlot) {
+        let coupling = Coupling::for_robot(&self.robot);
+        let (robot, links, slot) = self.split();
+        (robot, Bilateral::new(links, coupling), slot)
     }
 }
 

@@ -375,6 +375,27 @@ impl PairLinks {
         Ok(std::mem::take(&mut self.notes))
     }
 
+    /// Takes link events until `done` holds (checked after every event) or `limit` (wall)
+    /// passes; true when `done` holds. Unlike [`PairLinks::next_cycle`] this does not wait
+    /// for a telemetry frame from every board, so it cannot stall on a lockstep rig that
+    /// holds its next tick until it is answered.
+    pub async fn wait_until(
+        &mut self,
+        limit: Duration,
+        mut done: impl FnMut(&PairLinks) -> bool,
+    ) -> Result<bool, HostError> {
+        let end = Instant::now() + limit;
+        while !done(self) {
+            let left = end.saturating_duration_since(Instant::now());
+            match tokio::time::timeout(left, self.events.recv()).await {
+                Ok(Some(ev)) => self.handle(ev)?,
+                Ok(None) => return Err(HostError::Silent(self.options.silence_timeout)),
+                Err(_) => return Ok(false),
+            }
+        }
+        Ok(true)
+    }
+
     /// Queues this cycle's commands for `arm` (per active joint).
     pub fn send(&self, arm: ArmSide, joints: &[JointCommand]) {
         for h in self.handles.iter().filter(|h| h.arm == arm) {

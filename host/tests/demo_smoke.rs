@@ -1,6 +1,7 @@
 //! `hpm demo --smoke` end to end (what CI runs): the whole pipeline — record the primitive and
 //! validation demonstrations on the rig, train every model, evaluate the four planners on both
-//! validation tasks, write the report — is wired.
+//! validation tasks, write the report — is wired; then `hpm eval` with the same seed
+//! reproduces the demo's trials exactly.
 
 use std::path::Path;
 use std::process::Command;
@@ -93,7 +94,40 @@ fn demo_smoke_runs_the_whole_pipeline_and_trials_reproduce() {
         assert!(meta.len() > 1000, "{f}: {} bytes", meta.len());
     }
 
-    // Not asserted: that `hpm eval` with the demo's seed reproduces a demo trial bit for bit.
-    // It does not yet hold: the host's safe start can begin a wall-time-dependent number of
-    // ticks after the rig's arm tick (a known defect, see the issue 8 note).
+    // Same seed, same trials: re-run sampling on two-object with `hpm eval` (ideal current
+    // loop, as the smoke run) and compare every measured field but the planner's wall time.
+    let demo = json(&out.join("eval").join("validation-two-object-sampling.json"));
+    let again = dir.path().join("again.json");
+    hpm(&[
+        "eval",
+        "--task",
+        "tasks/validation-two-object.toml",
+        "--model",
+        out.join("models")
+            .join("validation-two-object")
+            .to_str()
+            .unwrap(),
+        "--planner",
+        "sampling",
+        "--trials",
+        "2",
+        "--seed",
+        &demo["seed"].to_string(),
+        "--ideal-current-loop",
+        "--out",
+        again.to_str().unwrap(),
+    ]);
+    let again = json(&again);
+    for (a, d) in again["results"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(demo["results"].as_array().unwrap())
+    {
+        for (field, value) in d.as_object().unwrap() {
+            if !field.starts_with("plan_") {
+                assert_eq!(&a[field], value, "{field}: same seed, same trial");
+            }
+        }
+    }
 }

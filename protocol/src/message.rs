@@ -110,6 +110,18 @@ pub enum Mode {
     Fault,
 }
 
+impl From<ArmMode> for Mode {
+    /// The mode a board reports once armed with this request.
+    fn from(arm: ArmMode) -> Mode {
+        match arm {
+            ArmMode::PositionHold => Mode::PositionHold,
+            ArmMode::Torque => Mode::Torque,
+            ArmMode::BilateralFollower => Mode::BilateralFollower,
+            ArmMode::BilateralLeader => Mode::BilateralLeader,
+        }
+    }
+}
+
 /// Streamed reference for the board's joints.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Schema)]
 pub struct Command {

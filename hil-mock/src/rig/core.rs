@@ -304,6 +304,12 @@ impl RigCore {
     /// arms one servo period under the motor torques and the operator's hand.
     pub fn step(&mut self) {
         let start = std::time::Instant::now();
+        if self.started_at.is_none() {
+            // Before the episode the number of idle ticks depends on the host's timing; the
+            // tick in which boards get armed must not depend on it, so every idle tick draws
+            // its sensor noise from the same seeds.
+            self.reseed_boards();
+        }
         for t in &mut self.motor {
             t.iter_mut().for_each(|x| *x = 0.0);
         }
@@ -371,10 +377,14 @@ impl RigCore {
                     .all(BoardSlot::is_armed))
         {
             self.started_at = Some(self.tick);
-            for s in &mut self.slots {
-                let seed = s.seed ^ 0x5eed;
-                s.board.reseed(seed);
-            }
+            self.reseed_boards();
+        }
+    }
+
+    /// Restarts every board's sensor noise from its episode seed.
+    fn reseed_boards(&mut self) {
+        for s in &mut self.slots {
+            s.board.reseed(s.seed ^ 0x5eed);
         }
     }
 

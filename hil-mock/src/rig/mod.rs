@@ -33,9 +33,11 @@
 //! that it runs on without waiting until the host commands again);
 //! bytes are delivered to the boards at the next tick boundary (plus any fault latency), so a
 //! host that relays "telemetry in → commands out" runs the rig deterministically. Lockstep
-//! also treats a session's Arm frames as one event: after the first Arm to a board of an arm
-//! it waits (up to [`RigOptions::arm_timeout`]) for an Arm to every board of that arm, so they
-//! are armed in the same tick.
+//! also treats a session's Arm frames as one event: after the first Arm it waits (up to
+//! [`RigOptions::arm_timeout`]) for an Arm to every board not yet armed — of both arms with the
+//! operator (a teleoperation session arms both), of that arm in autonomous runs — so they are
+//! armed in the same tick. Before the episode every idle tick draws its sensor noise from the
+//! same seeds, so the arm tick does not depend on how long the boards idled.
 
 mod core;
 mod run;

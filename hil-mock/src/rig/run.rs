@@ -192,9 +192,15 @@ pub(crate) async fn run(
             // A session's Arm frames are one event: wait for the rest of them.
             if lp.boards.iter().any(|b| b.arm_seen) {
                 let deadline = Instant::now() + options.arm_timeout;
-                // Per arm: once one of its boards got an Arm, wait for the rest of that arm
-                // (an autonomous run arms the follower only).
+                // With the operator, a session arms both arms (the episode starts when all
+                // boards are armed): wait for every board. Autonomous runs arm the follower
+                // only: once one board of an arm got an Arm, wait for the rest of that arm.
+                let operator = options.operator;
+                let armed: Vec<bool> = lock(&core).slots().iter().map(|s| s.is_armed()).collect();
                 let pending = |lp: &Loop| {
+                    if operator {
+                        return !lp.boards.iter().zip(&armed).all(|(b, &a)| a || b.arm_seen);
+                    }
                     [Arm::Leader, Arm::Follower].iter().any(|&arm| {
                         let mut of_arm = lp.boards.iter().zip(&ids).filter(|(_, id)| id.0 == arm);
                         let any = of_arm.clone().any(|(b, _)| b.arm_seen);

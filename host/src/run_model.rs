@@ -1,0 +1,164 @@
+//! `hpm run`: a trained model drives the follower arm. Every model period the planner
+//! predicts the leader state `L̂(k+1)` from the follower's state; every servo tick the
+//! follower's bilateral law tracks that virtual leader ([`host::execute::Executor`]). A late
+//! or failed update never reaches a board: the last good command is held and counted.
+//!
+//! On real or pty boards, and on the in-process rig with `--realtime`, the planner runs on
+//! its own thread ([`host::planner_thread::PlannerThread`]); on the lockstep rig (the
+//! default) it runs in the host cycle, so a run is reproducible from its seed.
+
+use crate::{ctrl_c_flag, locate, print_timing, RigArgs, Setup};
+use anyhow::{Context, Result};
+use clap::Args;
+use host::bilateral::EngageOptions;
+use host::coupling::Coupling;
+use host::execute::Executor;
+use host::state::ArmLayout;
+use host::task::TaskInfo;
+use learn::model::{Expectation, Model, PlannerKind};
+use std::path::PathBuf;
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+use tracing::info;
+
+/// Options of `hpm run`.
+#[derive(Args)]
+pub struct RunArgs {
+    #[command(flatten)]
+    rig: RigArgs,
+    /// Model folder (`hpm train --out`).
+    #[arg(long)]
+    model: PathBuf,
+    /// Planner: baseline, learning, sampling or playback.
+    #[arg(long, default_value = "sampling")]
+    planner: String,
+    /// Task file (in-process rig: the scene and its success detector).
+    #[arg(long, default_value = "tasks/validation-right-to-left.toml")]
+    task: PathBuf,
+    /// In-process rig: task variant (its execution objects); `none` keeps the
+    /// demonstration objects.
+    #[arg(long, default_value = "execution")]
+    variant: String,
+    /// Stop after this many seconds of execution (rig default: the task's duration;
+    /// hardware default: until Ctrl-C).
+    #[arg(long)]
+    duration: Option<f64>,
+}
+
+/// Runs `hpm run`.
+pub async fn run(args: RunArgs) -> Result<()> {
+    let stop = ctrl_c_flag();
+    let kind: PlannerKind = args.planner.parse().context("--planner")?;
+    let variant = (args.variant != "none").then_some(args.variant.as_str());
+    let setup = Setup::open_autonomous(&args.rig, &args.task, args.rig.seed, variant).await?;
+    drive(setup, &args, kind, stop).await
+}
+
+async fn drive(
+    setup: Setup,
+    args: &RunArgs,
+    kind: PlannerKind,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+) -> Result<()> {
+    let (robot, mut links, rig) = setup.split();
+    let layout = ArmLayout::of(&robot);
+    let model = match Model::load(
+        &args.model,
+        &Expectation {
+            robot: Some(robot.name.clone()),
+            joints: Some(layout.joints()),
+        },
+    ) {
+        Ok(m) => m,
+        Err(e) => {
+            links.shutdown().await;
+            return Err(e).with_context(|| format!("loading model {}", args.model.display()));
+        }
+    };
+    if let Err(e) = links.wait_ready(Duration::from_secs(5)).await {
+        links.shutdown().await;
+        return Err(e).context("connecting to the boards");
+    }
+    let planner = match model.planner(kind, &learn::planner::SamplingConfig::default(), None) {
+        Ok(p) => p,
+        Err(e) => {
+            links.shutdown().await;
+            return Err(e).with_context(|| format!("building the {} planner", args.planner));
+        }
+    };
+    let servo_hz = f64::from(robot.boards.servo_hz);
+    let coupling = Coupling::for_robot(&robot);
+    let decimation = model.manifest().decimation;
+    let lockstep_rig = rig.present() && !args.rig.realtime;
+    let mut exec = if lockstep_rig {
+        Executor::new(links, coupling, planner, decimation)
+    } else {
+        Executor::threaded(links, coupling, planner, decimation)
+            .context("starting the planner thread")?
+    };
+    let limit = args.duration.or_else(|| {
+        rig.present()
+            .then(|| TaskInfo::load(locate(&args.task)).ok().map(|t| t.duration))
+            .flatten()
+    });
+    info!(
+        "{} planner, model period {:.1} ms, {}; engaging",
+        exec.planner_name(),
+        1e3 * model.manifest().model_period_s(),
+        if lockstep_rig {
+            "in the host cycle (lockstep rig)"
+        } else {
+            "on its own thread"
+        }
+    );
+    if let Err(e) = exec.engage(EngageOptions::default()).await {
+        exec.links.shutdown().await;
+        return Err(e).context("safe start");
+    }
+    exec.links.reset_timing();
+    let start = Instant::now();
+    let mut ticks = 0u64;
+    let result = loop {
+        if stop.load(Ordering::SeqCst) {
+            break Ok(());
+        }
+        if limit.is_some_and(|l| ticks as f64 / servo_hz >= l) {
+            break Ok(());
+        }
+        if let Err(e) = exec.cycle(true).await {
+            break Err(e);
+        }
+        ticks += 1;
+    };
+    let stopped = exec.disengage(Duration::from_secs(1)).await;
+    print_timing(&exec.links);
+    let t = exec.timing();
+    let th = exec.thread_counters();
+    println!(
+        "planner {}: {} updates, mean {:.3} ms, max {:.3} ms, {} failed (command held); thread: {} used, {} late (dropped), {} busy",
+        exec.planner_name(),
+        t.updates,
+        if t.updates > 0 { 1e3 * t.total_s / t.updates as f64 } else { 0.0 },
+        1e3 * t.max_s,
+        t.errors,
+        th.used,
+        th.late,
+        th.busy
+    );
+    println!(
+        "run: {ticks} ticks ({:.2} s servo time, {:.2} s wall), follower {}",
+        ticks as f64 / servo_hz,
+        start.elapsed().as_secs_f64(),
+        if stopped {
+            "stopped"
+        } else {
+            "NOT confirmed stopped"
+        }
+    );
+    if let Some(o) = rig.outcome() {
+        println!("rig task outcome: {o}");
+    }
+    exec.links.shutdown().await;
+    result.context("execution stopped")?;
+    Ok(())
+}
