@@ -3,6 +3,8 @@
 //! reset mid-stream that is detected, reconnected, and never followed by motion.
 #![cfg(feature = "rig")]
 
+mod common;
+
 use hil_mock::rig::RigOptions;
 use host::bilateral::{Bilateral, EngageOptions};
 use host::coupling::{Coupling, CouplingOptions, Phase};
@@ -99,74 +101,7 @@ async fn teleoperation_couples_the_arms() {
 async fn board_reset_is_detected_and_motion_never_resumes() {
     // Follower board 3 resets 0.5 s into the episode (episode time starts when all are armed).
     let (_robot, _rig, mut pair) = pair(3, "reset=follower:3@0.5s").await;
-    // The fault may hit during the safe start or after it: either way it must stop the pair.
-    let mut err = pair.engage(EngageOptions::default()).await.err();
-    for _ in 0..5000 {
-        if err.is_some() {
-            break;
-        }
-        err = pair.cycle().await.err();
-    }
-    let err = err.expect("the reset must stop teleoperation");
-    println!("stopped by: {err}");
-    assert!(
-        matches!(
-            err,
-            HostError::LostWhileArmed {
-                arm: ArmSide::Follower,
-                board: 3,
-                ..
-            }
-        ),
-        "{err}"
-    );
-    assert!(!pair.is_armed());
-    // Keep cycling: the link comes back, and every board stays Stopped.
-    let mut reconnected = false;
-    let mut stopped_cycles = 0;
-    for _ in 0..1500 {
-        let notes = pair.links.next_cycle().await.expect("cycle after reset");
-        reconnected |= notes.iter().any(|n| {
-            matches!(
-                n,
-                LinkNote::Reconnected {
-                    arm: ArmSide::Follower,
-                    board: 3
-                }
-            )
-        });
-        pair.links.finish_cycle();
-        let all_stopped = pair
-            .links
-            .boards()
-            .iter()
-            .all(|s| s.mode() == Some(Mode::Stopped));
-        if reconnected && all_stopped {
-            stopped_cycles += 1;
-        }
-        assert!(
-            pair.links.boards().iter().all(|s| !matches!(
-                s.mode(),
-                Some(
-                    Mode::BilateralFollower
-                        | Mode::BilateralLeader
-                        | Mode::PositionHold
-                        | Mode::Torque
-                )
-            )) || !reconnected,
-            "a board was energised again without an Arm"
-        );
-    }
-    println!("reconnected: {reconnected}; cycles with every board Stopped afterwards: {stopped_cycles} (need ≥ 500)");
-    assert!(reconnected, "board 3 must come back");
-    assert!(stopped_cycles >= 500);
-    let losses = pair
-        .links
-        .boards()
-        .iter()
-        .find(|s| s.arm == ArmSide::Follower && s.board == 3)
-        .map(|s| s.losses);
-    assert_eq!(losses, Some(1));
+    common::reset::expect_reset_recovered(&mut pair, ArmSide::Follower, 3).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

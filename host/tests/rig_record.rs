@@ -2,6 +2,9 @@
 //! dataset reads back to exactly the values pushed, and recording again appends.
 #![cfg(feature = "rig")]
 
+mod common;
+
+use common::readback::{assert_episode_is, leader_range, Recorded};
 use dataset::Dataset;
 use hil_mock::rig::RigOptions;
 use host::bilateral::{Bilateral, EngageOptions};
@@ -17,18 +20,11 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
-struct Pushed {
-    timestamps: Vec<f64>,
-    follower: Vec<f32>,
-    leader: Vec<f32>,
-    command: Vec<f32>,
-}
-
 async fn record_one(
     writer: &mut dataset::DatasetWriter,
     seed: u64,
     ticks: usize,
-) -> (host::record::EpisodeReport, Pushed) {
+) -> (host::record::EpisodeReport, Recorded) {
     let robot_path = root().join("robots/crane-x7.toml");
     let task_path = root().join("tasks/pick-place-right-to-left.toml");
     let robot = Robot::load(&robot_path).expect("robot");
@@ -51,12 +47,7 @@ async fn record_one(
         CouplingOptions::default(),
     );
     let mut pair = Bilateral::new(links, coupling);
-    let mut pushed = Pushed {
-        timestamps: vec![],
-        follower: vec![],
-        leader: vec![],
-        command: vec![],
-    };
+    let mut pushed = Recorded::default();
     let report = record_episode(
         &mut pair,
         writer,
@@ -64,10 +55,7 @@ async fn record_one(
         ticks,
         EngageOptions::default(),
         |_, t| {
-            pushed.timestamps.push(t.timestamp);
-            pushed.follower.extend_from_slice(t.follower);
-            pushed.leader.extend_from_slice(t.leader);
-            pushed.command.extend_from_slice(t.command);
+            pushed.push(t);
             true
         },
         || rig.outcome_label(),
@@ -105,20 +93,8 @@ async fn two_episodes_read_back_and_a_third_appends() {
     for (e, p) in pushed.iter().enumerate() {
         let ep = ds.load(e).expect("load");
         assert_eq!(ep.meta.length, ticks);
-        assert_eq!(ep.follower, p.follower, "episode {e} follower");
-        assert_eq!(ep.leader, p.leader, "episode {e} leader");
-        assert_eq!(ep.command, p.command, "episode {e} command");
-        for (a, b) in ep.timestamps.iter().zip(&p.timestamps) {
-            assert!((a - b).abs() < 1e-6, "timestamp {a} vs {b}");
-        }
-        let j = layout.joints();
-        let moved = (0..j)
-            .map(|k| {
-                let col: Vec<f32> = (0..ticks).map(|r| ep.leader[r * 3 * j + k]).collect();
-                col.iter().cloned().fold(f32::MIN, f32::max)
-                    - col.iter().cloned().fold(f32::MAX, f32::min)
-            })
-            .fold(0.0, f32::max);
+        assert_episode_is(&ep, p, &format!("episode {e}"));
+        let moved = leader_range(&ep, layout.joints());
         println!("episode {e}: leader joint range up to {moved:.3} rad");
         assert!(moved > 0.01, "the operator moved the leader");
     }

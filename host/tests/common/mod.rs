@@ -1,0 +1,7 @@
+//! Helpers shared by the host's integration tests (each test file takes what it needs).
+#![allow(dead_code)]
+
+pub mod hil_mock;
+pub mod lerobot;
+pub mod readback;
+pub mod reset;

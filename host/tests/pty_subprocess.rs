@@ -1,0 +1,584 @@
+//! End to end against the `hil-mock` BINARY as a subprocess (not the in-process rig): it
+//! prints one pty per board, and the host reaches the boards only through those serial
+//! devices, as it would reach hardware.
+//!
+//! - handshake with a board of this build; a host of another build (foreign schema hash in
+//!   its Hello) is answered but never armed; a board of another build (foreign schema hash in
+//!   its HelloAck) is refused by the host, naming both hashes;
+//! - coupled teleoperation through the library, and `hpm teleop`;
+//! - `hpm record` of two episodes of a shipped task, then one more appended
+//!   through the library (lockstep): the dataset reads back to exactly the values pushed, the
+//!   raw Parquet columns agree, and the folder and `meta/info.json` follow LeRobotDataset v3;
+//! - a board reset injected by the binary (`--faults reset=…`) mid-stream is detected and
+//!   recovered without motion resuming.
+//!
+//! The handshake test runs the rig in real time; the others in lockstep virtual time (the
+//! rig waits for the host, so a loaded machine cannot trip a watchdog). The tests run one at
+//! a time (each drives a 14-board rig; CI machines have few cores).
+
+mod common;
+
+use common::hil_mock::{workspace_root, HilMock};
+use common::lerobot::{self, Expected};
+use common::readback::{assert_columns_are, assert_episode_is, leader_range, Recorded};
+use host::bilateral::{Bilateral, EngageOptions};
+use host::coupling::{Coupling, CouplingOptions, Phase};
+use host::link::{ArmSide, BoardSession, FramedLink, LinkError};
+use host::pair::{LinkOptions, PairLinks};
+use host::setup::{board_ports, connectors, DEFAULT_BAUD};
+use host::state::ArmLayout;
+use protocol::{
+    ArmMode, Decoder, Hello, Mode, ToBoard, ToHost, MAX_FRAME, PROTOCOL_VERSION, SCHEMA_HASH,
+};
+use robot::{Chain, Robot};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::sync::{Mutex, MutexGuard};
+
+const TASK: &str = "tasks/pick-place-right-to-left.toml";
+/// XOR-ed into a schema hash to make it another build's.
+const FOREIGN: u64 = 0x5a5a_0000_0000_a5a5;
+
+/// One test at a time (an async lock: it is held across the test's awaits).
+async fn one_at_a_time() -> MutexGuard<'static, ()> {
+    static LOCK: Mutex<()> = Mutex::const_new(());
+    LOCK.lock().await
+}
+
+fn robot_path() -> PathBuf {
+    workspace_root().join("robots/crane-x7.toml")
+}
+
+fn robot() -> Robot {
+    Robot::load(robot_path()).expect("robot file")
+}
+
+/// Links to every board of both arms through the rig's ptys (as `--leader-ports` /
+/// `--follower-ports` would give them).
+fn pty_links(rig: &HilMock, robot: &Robot, deadline: Duration) -> PairLinks {
+    let (lp, fp) = (rig.ports(ArmSide::Leader), rig.ports(ArmSide::Follower));
+    let ports = board_ports(
+        robot,
+        &[ArmSide::Leader, ArmSide::Follower],
+        Some(&lp),
+        Some(&fp),
+    )
+    .expect("ports");
+    assert!(ports.iter().all(|p| !p.is_rig()), "every board on a pty");
+    let conns = connectors(ports, DEFAULT_BAUD, |_, _| {
+        Err("no in-process rig in this test".into())
+    })
+    .expect("connectors");
+    let mut opts = LinkOptions::for_rate(robot.boards.servo_hz);
+    opts.deadline = deadline;
+    PairLinks::spawn(ArmLayout::of(robot), conns, opts)
+}
+
+fn bilateral(links: PairLinks, robot: &Robot) -> Bilateral {
+    let coupling = Coupling::new(
+        links.layout().clone(),
+        Chain::from_robot(robot),
+        CouplingOptions {
+            dt: 1.0 / robot.boards.servo_hz as f32,
+            ..CouplingOptions::default()
+        },
+    );
+    Bilateral::new(links, coupling)
+}
+
+fn open_pty(path: &str) -> tokio_serial::SerialStream {
+    tokio_serial::SerialStream::open(&tokio_serial::new(path, DEFAULT_BAUD))
+        .unwrap_or_else(|e| panic!("open {path}: {e}"))
+}
+
+/// Stops the rig as Ctrl-C would and asserts it exited cleanly with its report.
+fn stop_rig(rig: &mut HilMock) -> Vec<String> {
+    let pid = rig.pid();
+    let (clean, output) = rig.stop(Duration::from_secs(10));
+    let report: Vec<&String> = output
+        .iter()
+        .filter(|l| l.contains(" ticks (") || l.contains("faults"))
+        .collect();
+    println!("hil-mock (pid {pid}) stopped: {report:?}");
+    assert!(clean, "hil-mock exits 0 on SIGINT; output:\n{output:#?}");
+    assert!(
+        output.iter().any(|l| l.contains(" ticks (")),
+        "hil-mock printed its run report"
+    );
+    output
+}
+
+/// Runs `hpm ARGS` (stdin closed, so `hpm record` on ports goes from one episode to the
+/// next without waiting for Enter); kills it after `limit`. Returns its stdout.
+fn hpm(args: &[&str], limit: Duration) -> String {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (out_path, err_path) = (dir.path().join("stdout"), dir.path().join("stderr"));
+    let mut child = Command::new(env!("CARGO_BIN_EXE_hpm"))
+        .current_dir(workspace_root())
+        .args(args)
+        .env("RUST_LOG", "warn")
+        .stdin(Stdio::null())
+        .stdout(std::fs::File::create(&out_path).expect("stdout file"))
+        .stderr(std::fs::File::create(&err_path).expect("stderr file"))
+        .spawn()
+        .expect("run hpm");
+    let deadline = Instant::now() + limit;
+    let status = loop {
+        match child.try_wait().expect("wait for hpm") {
+            Some(s) => break Some(s),
+            None if Instant::now() > deadline => {
+                let _ = child.kill();
+                let _ = child.wait();
+                break None;
+            }
+            None => std::thread::sleep(Duration::from_millis(50)),
+        }
+    };
+    let stdout = std::fs::read_to_string(&out_path).unwrap_or_default();
+    let stderr = std::fs::read_to_string(&err_path).unwrap_or_default();
+    match status {
+        Some(s) if s.success() => stdout,
+        other => panic!(
+            "hpm {args:?}: {}\nstdout:\n{stdout}\nstderr:\n{stderr}",
+            other.map_or("killed after the time limit".to_string(), |s| s.to_string())
+        ),
+    }
+}
+
+/// Reads telemetry of one board for `time`; returns the modes seen.
+async fn modes_for(link: &mut FramedLink<tokio_serial::SerialStream>, time: Duration) -> Vec<Mode> {
+    let mut modes = Vec::new();
+    let end = tokio::time::Instant::now() + time;
+    while let Ok(Ok(f)) = tokio::time::timeout_at(end, link.recv()).await {
+        if let ToHost::Telemetry(t) = f.msg {
+            modes.push(t.mode);
+        }
+    }
+    modes
+}
+
+/// The distinct modes in order of first appearance.
+fn distinct(modes: &[Mode]) -> Vec<Mode> {
+    let mut d: Vec<Mode> = Vec::new();
+    for m in modes {
+        if !d.contains(m) {
+            d.push(*m);
+        }
+    }
+    d
+}
+
+/// Waits for the board's HelloAck on a raw link.
+async fn hello_ack(link: &mut FramedLink<tokio_serial::SerialStream>) -> protocol::HelloAck {
+    let fut = async {
+        loop {
+            if let ToHost::HelloAck(a) = link.recv().await.expect("recv").msg {
+                return a;
+            }
+        }
+    };
+    tokio::time::timeout(Duration::from_secs(2), fut)
+        .await
+        .expect("HelloAck within 2 s")
+}
+
+/// Stands for a board of another build: passes the host's bytes through and re-encodes the
+/// board's frames, with a foreign schema hash in its HelloAck.
+async fn foreign_build_board(board: tokio_serial::SerialStream, host: tokio::io::DuplexStream) {
+    let (mut board_rx, mut board_tx) = tokio::io::split(board);
+    let (mut host_rx, mut host_tx) = tokio::io::split(host);
+    let down = tokio::io::copy(&mut host_rx, &mut board_tx);
+    let up = async {
+        let mut decoder: Decoder<ToHost> = Decoder::new();
+        let (mut buf, mut out) = ([0u8; 1024], [0u8; MAX_FRAME]);
+        loop {
+            let n = match board_rx.read(&mut buf).await {
+                Ok(0) | Err(_) => return,
+                Ok(n) => n,
+            };
+            let mut frames = Vec::new();
+            decoder.feed_slice(&buf[..n], |r| frames.extend(r.ok()));
+            for mut f in frames {
+                if let ToHost::HelloAck(a) = &mut f.msg {
+                    a.schema_hash ^= FOREIGN;
+                }
+                let Ok(len) = protocol::encode(f.board_id, f.seq, &f.msg, &mut out) else {
+                    return;
+                };
+                if host_tx.write_all(&out[..len]).await.is_err() {
+                    return;
+                }
+            }
+        }
+    };
+    tokio::select! {
+        _ = down => {}
+        _ = up => {}
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn handshake_and_mismatched_schemas_over_the_binarys_ptys() {
+    let _one = one_at_a_time().await;
+    let robot = robot();
+    let mut rig = HilMock::start(TASK, &["--ideal-current-loop", "--seed", "2"]);
+    println!(
+        "hil-mock pid {} printed {} ptys",
+        rig.pid(),
+        rig.boards.len()
+    );
+    assert_eq!(rig.boards.len(), 2 * robot.boards().len());
+    let (id, config) = robot.board_configs()[0].clone();
+    let path = rig.pty(ArmSide::Follower, id).to_string();
+
+    // This build's host: accepted.
+    let session = BoardSession::connect(open_pty(&path), id, Duration::from_secs(2))
+        .await
+        .expect("handshake over the pty");
+    let info = *session.info();
+    println!("follower board {id} on {path}: {info:?}");
+    assert_eq!(
+        (info.board_id, info.protocol_version, info.schema_hash),
+        (id, PROTOCOL_VERSION, SCHEMA_HASH)
+    );
+    assert_eq!(info.servo_hz, robot.boards.servo_hz);
+    drop(session);
+
+    // Another build's host (foreign schema hash in Hello): the board answers with its own
+    // identity but refuses to arm.
+    let mut link = FramedLink::new(open_pty(&path), id);
+    link.send_raw(&[0]).await.expect("delimiter");
+    link.send(&ToBoard::Hello(Hello {
+        protocol_version: PROTOCOL_VERSION,
+        schema_hash: SCHEMA_HASH ^ FOREIGN,
+    }))
+    .await
+    .expect("send Hello");
+    assert_eq!(hello_ack(&mut link).await.schema_hash, SCHEMA_HASH);
+    link.send(&ToBoard::Stop).await.expect("Stop");
+    link.send(&ToBoard::Configure(config.clone()))
+        .await
+        .expect("Configure");
+    link.send(&ToBoard::Arm(ArmMode::PositionHold))
+        .await
+        .expect("Arm");
+    let refused = modes_for(&mut link, Duration::from_millis(300)).await;
+    println!(
+        "foreign Hello then Arm: {} telemetry frames, modes {:?}",
+        refused.len(),
+        distinct(&refused)
+    );
+    assert!(refused.len() > 50, "the board keeps streaming");
+    assert!(
+        refused.iter().all(|m| *m == Mode::Stopped),
+        "a board must not arm for a host of another schema"
+    );
+    // Control: after a matching Hello the same Arm is obeyed, so the refusal was the schema.
+    link.send(&ToBoard::Hello(Hello {
+        protocol_version: PROTOCOL_VERSION,
+        schema_hash: SCHEMA_HASH,
+    }))
+    .await
+    .expect("send Hello");
+    hello_ack(&mut link).await;
+    link.send(&ToBoard::Arm(ArmMode::PositionHold))
+        .await
+        .expect("Arm");
+    let armed = modes_for(&mut link, Duration::from_millis(300)).await;
+    println!("matching Hello then Arm: modes {:?}", distinct(&armed));
+    assert!(
+        armed.iter().any(|m| *m != Mode::Stopped),
+        "the board arms after a matching Hello"
+    );
+    link.send(&ToBoard::Stop).await.expect("Stop");
+    let after = modes_for(&mut link, Duration::from_millis(200)).await;
+    assert_eq!(after.last(), Some(&Mode::Stopped));
+    drop(link);
+
+    // A board of another build (foreign schema hash in HelloAck): the host refuses it.
+    let (host_end, relay_end) = tokio::io::duplex(4096);
+    let relay = tokio::spawn(foreign_build_board(open_pty(&path), relay_end));
+    let err = BoardSession::connect(host_end, id, Duration::from_secs(2))
+        .await
+        .err()
+        .expect("the host must refuse a board of another schema");
+    println!("refusal: {err}");
+    assert!(
+        matches!(err, LinkError::SchemaMismatch { board, board_hash, host_hash }
+            if board == id && board_hash == SCHEMA_HASH ^ FOREIGN && host_hash == SCHEMA_HASH),
+        "{err}"
+    );
+    assert!(
+        err.to_string()
+            .contains(&format!("{:#018x}", SCHEMA_HASH ^ FOREIGN)),
+        "{err}"
+    );
+    relay.abort();
+    stop_rig(&mut rig);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn teleoperation_over_the_binarys_ptys() {
+    let _one = one_at_a_time().await;
+    let robot = robot();
+    let mut rig = HilMock::start(TASK, &["--lockstep", "--ideal-current-loop", "--seed", "5"]);
+    let t0 = Instant::now();
+    let mut links = pty_links(&rig, &robot, Duration::from_millis(500));
+    links
+        .wait_ready(Duration::from_secs(10))
+        .await
+        .expect("every board handshaken and configured over its pty");
+    println!(
+        "{} boards ready after {:.2} s",
+        links.boards().len(),
+        t0.elapsed().as_secs_f64()
+    );
+    assert!(links.boards().iter().all(|b| b.ready
+        && b.info
+            .is_some_and(|i| i.board_id == b.board && i.schema_hash == SCHEMA_HASH)));
+    let mut pair = bilateral(links, &robot);
+    let engage = pair
+        .engage(EngageOptions::default())
+        .await
+        .expect("safe start over ptys");
+    assert_eq!(pair.coupling.phase(), Phase::Coupled);
+    pair.links.reset_timing();
+    let start = pair.links.leader.theta.clone();
+    let (mut worst, mut moved) = (0.0f32, 0.0f32);
+    let t1 = Instant::now();
+    for k in 0..1500 {
+        pair.cycle().await.expect("coupled cycle");
+        if k >= 300 {
+            let (gap, _) = pair
+                .coupling
+                .largest_gap(&pair.links.leader, &pair.links.follower);
+            worst = worst.max(gap);
+        }
+        for (a, b) in pair.links.leader.theta.iter().zip(&start) {
+            moved = moved.max((a - b).abs());
+        }
+    }
+    let c = pair.links.cycle_summary();
+    println!(
+        "safe start {:.2} s; 1500 coupled cycles in {:.2} s; lateness {}; leader moved up to {moved:.3} rad (need > 0.01); largest |θl − θf| after 0.3 s {worst:.4} rad (bound 0.1)",
+        engage.as_secs_f64(),
+        t1.elapsed().as_secs_f64(),
+        c.lateness
+    );
+    assert!(moved > 0.01, "the scripted operator moves the leader");
+    assert!(worst < 0.1, "the follower tracks the leader");
+    assert!(pair
+        .links
+        .all_in(ArmSide::Follower, Mode::BilateralFollower));
+    for (arm, board, s) in pair.links.link_summaries() {
+        assert!(s.round_trip.count > 1000, "{arm} {board}: {s:?}");
+        assert_eq!(s.host_crc_rejects, 0, "{arm} {board}");
+    }
+    let first = &pair.links.link_summaries()[0];
+    println!(
+        "  {} board {}: rtt {}",
+        first.0, first.1, first.2.round_trip
+    );
+    assert!(
+        pair.disengage(Duration::from_secs(1)).await,
+        "both arms stop"
+    );
+    pair.links.shutdown().await;
+    stop_rig(&mut rig);
+}
+
+/// One episode through the library against a fresh lockstep rig, appended to `dir`.
+async fn record_through_library(dir: &Path, robot: &Robot, seed: u64, ticks: usize) -> Recorded {
+    let seed = seed.to_string();
+    let mut rig = HilMock::start(
+        TASK,
+        &["--lockstep", "--ideal-current-loop", "--seed", &seed],
+    );
+    let mut links = pty_links(&rig, robot, Duration::from_millis(500));
+    links
+        .wait_ready(Duration::from_secs(10))
+        .await
+        .expect("ready");
+    let mut pair = bilateral(links, robot);
+    let layout = ArmLayout::of(robot);
+    let spec = host::record::spec_for(robot, &layout.names);
+    let task = host::task::TaskInfo::load(workspace_root().join(TASK)).expect("task");
+    let mut writer = dataset::DatasetWriter::create_or_open(dir, &spec).expect("reopen dataset");
+    let mut pushed = Recorded::default();
+    let report = host::record::record_episode(
+        &mut pair,
+        &mut writer,
+        &task.name,
+        ticks,
+        EngageOptions::default(),
+        |_, t| {
+            pushed.push(t);
+            true
+        },
+        || "unlabelled".into(),
+    )
+    .await
+    .expect("episode over ptys");
+    println!(
+        "library episode {}: {} ticks, safe start {:.2} s",
+        report.index, report.ticks, report.engage_s
+    );
+    pair.links.shutdown().await;
+    stop_rig(&mut rig);
+    pushed
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn hpm_teleop_and_record_over_the_binarys_ptys() {
+    let _one = one_at_a_time().await;
+    let robot = robot();
+    let layout = ArmLayout::of(&robot);
+    let task = host::task::TaskInfo::load(workspace_root().join(TASK)).expect("task");
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("demos");
+    let out_s = out.to_string_lossy().into_owned();
+    let robot_s = robot_path().to_string_lossy().into_owned();
+    let task_s = workspace_root().join(TASK).to_string_lossy().into_owned();
+    let t0 = Instant::now();
+    {
+        // Lockstep: hpm treats the ptys as boards; the rig's virtual time waits for it, so a
+        // loaded machine cannot trip the boards' 100 ms watchdog (real time is exercised by
+        // the handshake test).
+        let mut rig = HilMock::start(TASK, &["--lockstep", "--ideal-current-loop", "--seed", "9"]);
+        let lp = rig.ports(ArmSide::Leader).join(",");
+        let fp = rig.ports(ArmSide::Follower).join(",");
+        let ports = [
+            "--robot",
+            robot_s.as_str(),
+            "--task",
+            task_s.as_str(),
+            "--leader-ports",
+            lp.as_str(),
+            "--follower-ports",
+            fp.as_str(),
+        ];
+        let mut args = vec!["teleop"];
+        args.extend(ports);
+        args.extend(["--duration", "1"]);
+        let text = hpm(&args, Duration::from_secs(120));
+        println!("hpm teleop:\n{}", text.trim());
+        assert!(
+            text.contains("both arms stopped"),
+            "teleop ends with both arms stopped"
+        );
+
+        stop_rig(&mut rig);
+    }
+    {
+        // A fresh rig for the recording (one task run per rig, as the in-process rig).
+        let mut rig = HilMock::start(
+            TASK,
+            &["--lockstep", "--ideal-current-loop", "--seed", "10"],
+        );
+        let lp = rig.ports(ArmSide::Leader).join(",");
+        let fp = rig.ports(ArmSide::Follower).join(",");
+        let ports = [
+            "--robot",
+            robot_s.as_str(),
+            "--task",
+            task_s.as_str(),
+            "--leader-ports",
+            lp.as_str(),
+            "--follower-ports",
+            fp.as_str(),
+        ];
+        let mut args = vec!["record"];
+        args.extend(ports);
+        args.extend([
+            "--episodes",
+            "2",
+            "--duration",
+            "1",
+            "--out",
+            out_s.as_str(),
+        ]);
+        let text = hpm(&args, Duration::from_secs(180));
+        println!("hpm record:\n{}", text.trim());
+        for e in 0..2 {
+            assert!(
+                text.contains(&format!("episode {e} committed: 1000 ticks")),
+                "episode {e} committed"
+            );
+        }
+        stop_rig(&mut rig);
+    }
+    println!("hpm teleop + record: {:.1} s", t0.elapsed().as_secs_f64());
+
+    // The binary's two episodes: the dataset crate and the raw Parquet columns agree.
+    let ds = dataset::Dataset::open(&out).expect("open the recorded dataset");
+    assert_eq!(ds.episodes().len(), 2);
+    assert_eq!(ds.spec().joint_names, layout.names);
+    for e in 0..2 {
+        let ep = ds.load(e).expect("load");
+        assert_eq!(ep.meta.task, task.name);
+        assert_columns_are(
+            &lerobot::columns(&ds.data_path(e)),
+            &ep,
+            &format!("episode {e}"),
+        );
+        let range = leader_range(&ep, layout.joints());
+        println!("hpm record episode {e}: leader joint range up to {range:.3} rad");
+        if e == 0 {
+            assert!(range > 0.01, "the operator moved the leader in episode 0");
+        }
+    }
+
+    // Recording again appends; a library episode reads back to exactly what was pushed.
+    let pushed = record_through_library(&out, &robot, 21, 600).await;
+    let ds = dataset::Dataset::open(&out).expect("reopen");
+    assert_eq!(ds.episodes().len(), 3);
+    let ep = ds.load(2).expect("load episode 2");
+    assert_episode_is(&ep, &pushed, "episode 2");
+    assert_columns_are(&lerobot::columns(&ds.data_path(2)), &ep, "episode 2");
+
+    lerobot::check(
+        &out,
+        &Expected {
+            robot: &robot.name,
+            joints: &layout.names,
+            fps: u64::from(robot.boards.servo_hz),
+            lengths: &[1000, 1000, 600],
+            tasks: &[&task.name, &task.name, &task.name],
+        },
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn board_reset_injected_by_the_binary_is_recovered_without_motion() {
+    let _one = one_at_a_time().await;
+    let robot = robot();
+    // Follower board 3 resets 0.5 s into the episode (episode time starts when all are armed).
+    let mut rig = HilMock::start(
+        TASK,
+        &[
+            "--lockstep",
+            "--ideal-current-loop",
+            "--seed",
+            "3",
+            "--faults",
+            "reset=follower:3@0.5s",
+        ],
+    );
+    let mut links = pty_links(&rig, &robot, Duration::from_millis(200));
+    links
+        .wait_ready(Duration::from_secs(10))
+        .await
+        .expect("ready");
+    let mut pair = bilateral(links, &robot);
+    common::reset::expect_reset_recovered(&mut pair, ArmSide::Follower, 3).await;
+    pair.links.shutdown().await;
+    let output = stop_rig(&mut rig);
+    assert!(
+        output
+            .iter()
+            .any(|l| l.contains("follower board 3 faults") && l.contains("resets: 1")),
+        "hil-mock reports the reset it injected: {output:#?}"
+    );
+}
