@@ -682,8 +682,33 @@ async fn teleop(
     live.status(&pair, ticks as f64 * period);
     live.close().await;
     print_timing(&pair.links);
+    print_run_end(
+        "teleoperation",
+        "both arms",
+        ticks,
+        period,
+        start,
+        stopped,
+        &rig,
+    );
+    pair.links.shutdown().await;
+    result.context("teleoperation stopped")?;
+    Ok(())
+}
+
+/// The closing lines of a run: ticks, servo and wall time, whether every board confirmed
+/// Stopped, and the rig's task outcome (if on the rig).
+fn print_run_end(
+    what: &str,
+    who: &str,
+    ticks: u64,
+    period: f64,
+    start: Instant,
+    stopped: bool,
+    rig: &RigSlot,
+) {
     println!(
-        "teleoperation: {ticks} ticks ({:.2} s simulated/servo, {:.2} s wall), both arms {}",
+        "{what}: {ticks} ticks ({:.2} s servo time, {:.2} s wall), {who} {}",
         ticks as f64 * period,
         start.elapsed().as_secs_f64(),
         if stopped {
@@ -695,9 +720,6 @@ async fn teleop(
     if let Some(o) = rig.outcome() {
         println!("rig task outcome: {o}");
     }
-    pair.links.shutdown().await;
-    result.context("teleoperation stopped")?;
-    Ok(())
 }
 
 fn print_timing(links: &PairLinks) {

@@ -7,7 +7,7 @@
 //! its own thread ([`host::planner_thread::PlannerThread`]); on the lockstep rig (the
 //! default) it runs in the host cycle, so a run is reproducible from its seed.
 
-use crate::{ctrl_c_flag, locate, print_timing, RigArgs, Setup};
+use crate::{ctrl_c_flag, locate, print_run_end, print_timing, RigArgs, Setup};
 use anyhow::{Context, Result};
 use clap::Args;
 use host::bilateral::EngageOptions;
@@ -145,19 +145,15 @@ async fn drive(
         th.late,
         th.busy
     );
-    println!(
-        "run: {ticks} ticks ({:.2} s servo time, {:.2} s wall), follower {}",
-        ticks as f64 / servo_hz,
-        start.elapsed().as_secs_f64(),
-        if stopped {
-            "stopped"
-        } else {
-            "NOT confirmed stopped"
-        }
+    print_run_end(
+        "run",
+        "follower",
+        ticks,
+        1.0 / servo_hz,
+        start,
+        stopped,
+        &rig,
     );
-    if let Some(o) = rig.outcome() {
-        println!("rig task outcome: {o}");
-    }
     exec.links.shutdown().await;
     result.context("execution stopped")?;
     Ok(())
