@@ -297,9 +297,9 @@ fn report_markdown(
     let _ = writeln!(
         s,
         "Paper: 10 real-robot trials per cell. Measured: emulated rig, numbers exactly as \
-         measured by this run. Every trial is seeded, but a re-run does not yet reproduce it \
-         bit for bit: the host's safe start can begin a wall-time-dependent number of ticks \
-         after the arm tick (known defect).\n"
+         measured by this run. Every trial is seeded: the same command with the same seed \
+         gives the same trials (`hpm eval --task T --model M --planner P --seed S` re-runs a \
+         cell).\n"
     );
     let _ = writeln!(s, "## Failure modes\n");
     let _ = writeln!(
