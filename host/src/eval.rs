@@ -294,6 +294,8 @@ async fn trial(
     let servo_hz = f64::from(robot.boards.servo_hz);
     let coupling = Coupling::for_robot(robot);
     let mut exec = Executor::new(links, coupling, planner, model.manifest().decimation);
+    // A fault leaves the rig held at its tick until we stop the boards: judge the scene first.
+    exec.defer_stop_on_fault();
     let mut result = TrialResult {
         index,
         seed: options.seed,
@@ -348,7 +350,8 @@ async fn trial(
     }
     .await;
     result.duration_s = done as f64 / servo_hz;
-    // Judge the scene before the follower lets go of it.
+    // Judge the scene before the follower lets go of it (and, after a fault, before the
+    // rig runs on).
     let verdict = rig.handle.outcome();
     result.placement_error_m = rig.handle.with_world(|w| {
         task.targets

@@ -65,6 +65,7 @@ pub struct Executor {
     state: Vec<f32>,
     predicted: Vec<f32>,
     armed: bool,
+    halt_on_fault: bool,
     tick: u64,
 }
 
@@ -116,8 +117,17 @@ impl Executor {
             state: Vec::with_capacity(3 * j),
             predicted: vec![0.0; 3 * j],
             armed: false,
+            halt_on_fault: true,
             tick: 0,
         }
+    }
+
+    /// After this, a cycle that finds a fault or a follower board out of its mode returns the
+    /// error without stopping the boards: the caller stops them ([`Executor::disengage`]) —
+    /// after, for example, reading a lockstep rig's scene, which the rig holds at the failing
+    /// tick until it is answered (once stopped, it runs on for a wall-time-dependent while).
+    pub fn defer_stop_on_fault(&mut self) {
+        self.halt_on_fault = false;
     }
 
     /// The planner's counters so far.
@@ -164,7 +174,9 @@ impl Executor {
                     .off_mode(ArmSide::Follower, Mode::BilateralFollower)
             });
             if let Some(e) = check {
-                self.halt();
+                if self.halt_on_fault {
+                    self.halt();
+                }
                 return Err(e);
             }
         }
