@@ -397,6 +397,19 @@ impl LiveView {
         self.offer(|| LiveFrame::of_pair(pair, time_s))
     }
 
+    /// A per-cycle hook for [`Bilateral::engage_observed`]: offers every cycle of the safe
+    /// start like [`LiveView::publish_pair`] (rate-limited, never waits), so a client sees the
+    /// boards arm, the follower align and the coupling gain ramp in (status `phase` `align`,
+    /// then `ramp` with α rising, then `coupled`). Cycle `k` (from 1) is stamped
+    /// `start_s + k · period_s`, s.
+    pub fn engage_hook(&mut self, start_s: f64, period_s: f64) -> impl FnMut(&Bilateral) + '_ {
+        let mut k = 0u64;
+        move |pair| {
+            k += 1;
+            self.publish_pair(pair, start_s + k as f64 * period_s);
+        }
+    }
+
     /// [`LiveView::offer`] for a recorded tick (states and commands, no status).
     pub fn publish_tick(&mut self, tick: &dataset::Tick<'_>) -> bool {
         self.offer(|| LiveFrame::of_tick(tick))

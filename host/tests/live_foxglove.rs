@@ -455,3 +455,114 @@ async fn the_teleoperation_hook_publishes_the_pair_and_its_status() {
         "{states} states, {statuses} statuses"
     );
 }
+
+/// The safe start made visible: with [`LiveView::engage_hook`] passed to
+/// `Bilateral::engage_observed` on the emulated rig (lockstep, seeded), a subscribed client
+/// sees the status go `align` (α = 0) → `ramp` (0 < α < 1, α never falling) → `coupled`
+/// (α = 1, after the safe start), never backwards.
+#[cfg(feature = "rig")]
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_safe_start_is_visible_in_the_live_view() {
+    use host::bilateral::{Bilateral, EngageOptions};
+    use host::coupling::{Coupling, CouplingOptions};
+    use host::rig::{rig_links, Clock, InProcessRig, RigOptions};
+    use robot::{Chain, Robot};
+
+    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let robot_path = root.join("robots/crane-x7.toml");
+    let robot = Robot::load(&robot_path).expect("robot file");
+    let options = RigOptions {
+        seed: 12,
+        clock: Clock::Lockstep,
+        ideal_current_loop: true,
+        ..RigOptions::default()
+    };
+    let mut rig = InProcessRig::spawn(
+        &robot_path,
+        &root.join("tasks/pick-place-right-to-left.toml"),
+        options,
+    )
+    .expect("rig");
+    let mut links = rig_links(&robot, &mut rig, Some(Duration::from_millis(200))).expect("links");
+    links
+        .wait_ready(Duration::from_secs(10))
+        .await
+        .expect("boards ready");
+    let layout = links.layout().clone();
+    let names = layout.names.clone();
+    let coupling = Coupling::new(
+        layout,
+        Chain::from_robot(&robot),
+        CouplingOptions::default(),
+    );
+    let mut pair = Bilateral::new(links, coupling);
+
+    let mut live = LiveView::start(loopback_options(), names)
+        .await
+        .expect("live view starts");
+    let (mut ws, channels) = connect(live.local_addr()).await;
+    let subscribe = serde_json::json!({
+        "op": "subscribe",
+        "subscriptions": [{"id": 7, "channelId": channels[STATUS_TOPIC]}],
+    });
+    ws.send(Message::Text(subscribe.to_string().into()))
+        .await
+        .expect("subscribe sent");
+    let reader = tokio::spawn(async move {
+        let mut got = Vec::new();
+        while let Ok(Some(Ok(msg))) = timeout(Duration::from_secs(20), ws.next()).await {
+            if let Message::Binary(b) = msg {
+                let (_, _, payload) = message_data(&b);
+                let v: serde_json::Value = serde_json::from_slice(payload).expect("JSON");
+                got.push((
+                    v["phase"].as_str().unwrap_or("?").to_string(),
+                    v["alpha"].as_f64(),
+                ));
+            }
+        }
+        got
+    });
+
+    let period = 1.0 / f64::from(robot.boards.servo_hz);
+    let took = pair
+        .engage_observed(EngageOptions::default(), live.engage_hook(0.0, period))
+        .await
+        .expect("safe start");
+    live.send_status(&pair, took.as_secs_f64());
+    pair.disengage(Duration::from_secs(1)).await;
+    pair.links.shutdown().await;
+    let counts = live.close().await;
+    let got = reader.await.expect("reader");
+    let count = |p: &str| got.iter().filter(|(q, _)| q == p).count();
+    println!(
+        "safe start {:.2} s wall: client saw {} statuses ({} align, {} ramp, {} coupled); {counts:?}",
+        took.as_secs_f64(),
+        got.len(),
+        count("align"),
+        count("ramp"),
+        count("coupled")
+    );
+    assert_eq!(counts.dropped, 0, "{counts:?}");
+    let rank = |p: &str| match p {
+        "align" => 0,
+        "ramp" => 1,
+        "coupled" => 2,
+        other => panic!("phase {other:?}"),
+    };
+    let (mut last_rank, mut last_alpha) = (0, 0.0f64);
+    for (phase, alpha) in &got {
+        let alpha = alpha.expect("alpha is a number");
+        let r = rank(phase);
+        assert!(r >= last_rank, "phase went back to {phase}: {got:?}");
+        match phase.as_str() {
+            "align" => assert_eq!(alpha, 0.0),
+            "ramp" => assert!((0.0..1.0).contains(&alpha), "ramp α {alpha}"),
+            _ => assert_eq!(alpha, 1.0),
+        }
+        assert!(alpha >= last_alpha, "α fell from {last_alpha} to {alpha}");
+        (last_rank, last_alpha) = (r, alpha);
+    }
+    assert!(count("align") >= 1, "the alignment is shown");
+    assert!(count("ramp") >= 1, "the gain ramp is shown");
+    assert_eq!(got.last().map(|g| g.0.as_str()), Some("coupled"));
+}
