@@ -13,7 +13,8 @@ mod support;
 use hil_mock::relay::run_on_core;
 use hil_mock::rig::{Rig, RigOptions};
 use hil_mock::success::Outcome;
-use support::{episode, lockstep, robot, shipped_tasks, task};
+use std::time::Duration;
+use support::{episode, episode_with, lockstep, robot, shipped_tasks, task};
 
 #[test]
 fn every_shipped_task_succeeds_under_bilateral_teleoperation_ideal_current_loop() {
@@ -47,13 +48,18 @@ fn every_shipped_task_succeeds_under_bilateral_teleoperation_ideal_current_loop(
 #[test]
 fn same_seed_same_trajectory_twice_ideal_current_loop() {
     let t = task("validation-two-object");
+    // Wall-clock limits far beyond any scheduling stall of a loaded CI machine (a 2 s barrier
+    // timeout was seen once under load): on a perfect link neither the rig's barrier nor the
+    // relay's round may give up, so the trajectory depends on the seed alone.
     let options = |seed| RigOptions {
         record_every: 10,
+        lockstep_timeout: Duration::from_secs(30),
         ..lockstep(seed, true)
     };
-    let a = episode(t.clone(), options(5), Some(6.0));
-    let b = episode(t.clone(), options(5), Some(6.0));
-    let c = episode(t, options(6), Some(6.0));
+    let patient = Duration::from_secs(20);
+    let a = episode_with(t.clone(), options(5), Some(6.0), patient);
+    let b = episode_with(t.clone(), options(5), Some(6.0), patient);
+    let c = episode_with(t, options(6), Some(6.0), patient);
     println!(
         "{} samples each; runs took {:.1} s, {:.1} s, {:.1} s wall",
         a.trajectory.len(),
