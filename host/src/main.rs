@@ -567,6 +567,23 @@ impl LiveSlot {
         }
     }
 
+    /// The safe start ([`Bilateral::engage`]), every cycle of it offered to the view.
+    async fn engage(
+        &mut self,
+        pair: &mut Bilateral,
+        period_s: f64,
+    ) -> Result<Duration, host::error::HostError> {
+        let options = EngageOptions::default();
+        #[cfg(feature = "foxglove")]
+        if let Some(v) = &mut self.0 {
+            return pair
+                .engage_observed(options, v.engage_hook(0.0, period_s))
+                .await;
+        }
+        let _ = period_s;
+        pair.engage(options).await
+    }
+
     /// After a cycle: offers the pair's tick (rate-limited, never waits).
     fn pair(&mut self, pair: &Bilateral, time_s: f64) {
         #[cfg(feature = "foxglove")]
@@ -654,7 +671,8 @@ async fn teleop(
         robot.name,
         robot.boards().len()
     );
-    if let Err(e) = pair.engage(EngageOptions::default()).await {
+    let servo_period = 1.0 / f64::from(robot.boards.servo_hz);
+    if let Err(e) = live.engage(&mut pair, servo_period).await {
         // The pair already sent Stop to every board; let the link tasks write it.
         pair.links.shutdown().await;
         return Err(e).context("safe start");
