@@ -112,6 +112,10 @@ pub struct Teleop {
     n_joints: usize,
     lock_positions: Vec<Option<f64>>,
     armed_once: bool,
+    /// A round has been commanded since the session's Arms: telemetry from before the Arm
+    /// tick (queued while the boards idled) no longer arrives, so a board still Stopped
+    /// 50 ticks on really lost its Arm.
+    commanded_since_arm: bool,
     buf: Vec<u8>,
 }
 
@@ -150,6 +154,7 @@ impl Teleop {
                 })
                 .collect(),
             armed_once: false,
+            commanded_since_arm: false,
             buf: vec![0; MAX_FRAME],
         }
     }
@@ -169,6 +174,11 @@ impl Teleop {
     /// Whether every board has been armed once (the session runs).
     pub fn session_started(&self) -> bool {
         self.armed_once
+    }
+
+    /// Command frames sent so far, all boards.
+    pub fn commands_sent(&self) -> u64 {
+        self.boards.iter().map(|b| b.counters.commands_sent).sum()
     }
 
     fn send(&mut self, i: usize, msg: &ToBoard, out: &mut dyn FnMut(usize, &[u8])) {
@@ -312,7 +322,8 @@ impl Teleop {
         }
         let has_joints = !t.joints.is_empty();
         // An Arm that never arrived: ask again (every 50 ticks at most).
-        let lost_arm = b.phase == Phase::Armed
+        let lost_arm = self.commanded_since_arm
+            && b.phase == Phase::Armed
             && t.mode == protocol::Mode::Stopped
             && t.tick >= b.armed_at.saturating_add(50);
         b.latest = Some(t);
@@ -337,6 +348,7 @@ impl Teleop {
                     self.arm(k, out);
                 }
                 self.armed_once = true;
+                self.commanded_since_arm = false;
             }
         }
     }
@@ -413,6 +425,7 @@ impl Teleop {
             }
             self.send(i, &ToBoard::Command(Command { joints }), out);
         }
+        self.commanded_since_arm = true;
         for b in &mut self.boards {
             b.fresh = false;
         }
@@ -566,9 +579,12 @@ pub async fn teleoperate_with(
             ev = rx.recv() => match ev {
                 None => break,
                 Some(Event::Bytes(i, bytes)) => {
-                    let before = outbox.len();
+                    // Only commands close a round: an Arm sent again (a board still reported
+                    // Stopped, e.g. from telemetry queued before it was armed) must not cancel
+                    // the round's deadline, or a lockstep rig and this relay wait on each other.
+                    let before = teleop.commands_sent();
                     teleop.receive(i, &bytes, &mut |i, b| outbox.push((i, b.to_vec())));
-                    let flushed = outbox.len() > before;
+                    let flushed = teleop.commands_sent() > before;
                     if flushed {
                         round_deadline = None;
                     } else if round_deadline.is_none() && teleop.session_started() {
