@@ -484,7 +484,6 @@ impl Setup {
             // (a loaded machine) would change the trajectory; wait well beyond any stall
             // (the rig's own barrier gives up after 2 s).
             options.deadline = Duration::from_millis(500);
-            options.silence_timeout = Duration::from_millis(1500);
         }
         let links = PairLinks::spawn(ArmLayout::of(&robot), conns, options);
         Ok(Setup {

@@ -106,8 +106,7 @@ impl InProcessRig {
 }
 
 /// Links to every board of both arms of `rig` (all boards on the rig), with the host's
-/// cycle options for `robot`'s servo rate; `deadline` overrides the cycle deadline (and makes
-/// the link silence timeout at least 3× it: a lockstep rig is silent while it waits).
+/// cycle options for `robot`'s servo rate; `deadline` overrides the cycle deadline.
 pub fn rig_links(
     robot: &robot::Robot,
     rig: &mut InProcessRig,
@@ -121,9 +120,6 @@ pub fn rig_links(
     let mut options = crate::pair::LinkOptions::for_rate(robot.boards.servo_hz);
     if let Some(d) = deadline {
         options.deadline = d;
-        // Lockstep: the rig is silent while it waits for us, so only a long silence is a lost
-        // link (a loaded machine stalled a whole rig for 500 ms once).
-        options.silence_timeout = options.silence_timeout.max(3 * d);
     }
     Ok(crate::pair::PairLinks::spawn(
         crate::state::ArmLayout::of(robot),
