@@ -12,9 +12,7 @@ use tracing::{info, warn};
 /// Limits of the safe start.
 #[derive(Debug, Clone, Copy)]
 pub struct EngageOptions {
-    /// How long the boards may take to report their armed mode (wall). A board answers in
-    /// one servo tick; the margin is for a loaded host, and it must exceed a lockstep rig's
-    /// own Arm barrier (2 s), which holds its ticks until every board's Arm has arrived.
+    /// How long the boards may take to report their armed mode.
     pub arm_timeout: Duration,
     /// How long alignment and the coupling ramp may take.
     pub align_timeout: Duration,
@@ -23,7 +21,7 @@ pub struct EngageOptions {
 impl Default for EngageOptions {
     fn default() -> Self {
         Self {
-            arm_timeout: Duration::from_secs(3),
+            arm_timeout: Duration::from_millis(500),
             align_timeout: Duration::from_secs(15),
         }
     }
