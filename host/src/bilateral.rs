@@ -189,9 +189,28 @@ pub(crate) async fn arm_and_wait(
         arms.iter()
             .all(|&(arm, mode)| l.all_in(arm, Mode::from(mode)))
     };
-    let armed = links
-        .wait_until(timeout, |l| armed_in(l) || l.fault().is_some())
-        .await?;
+    // Ask again every 100 ms for boards not armed yet (an Arm on an armed board changes
+    // nothing): one Arm that did not get through must not leave a lockstep rig, which holds
+    // its ticks until every Arm of the session has arrived, and us waiting on each other.
+    let end = Instant::now() + timeout;
+    let mut armed = false;
+    while !armed {
+        let left = end.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            break;
+        }
+        let slice = left.min(Duration::from_millis(100));
+        armed = links
+            .wait_until(slice, |l| armed_in(l) || l.fault().is_some())
+            .await?;
+        if !armed {
+            for &(arm, mode) in arms {
+                if !links.all_in(arm, Mode::from(mode)) {
+                    links.arm(arm, mode);
+                }
+            }
+        }
+    }
     links.finish_cycle();
     if let Some(e) = links.fault() {
         links.stop_all();
