@@ -318,40 +318,12 @@ async fn publishing_is_rate_limited_never_waits_and_counts_drops() {
 #[cfg(feature = "rig")]
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_teleoperation_hook_publishes_the_pair_and_its_status() {
-    use host::bilateral::{Bilateral, EngageOptions};
-    use host::coupling::{Coupling, CouplingOptions};
-    use host::rig::{rig_links, Clock, InProcessRig, RigOptions};
-    use robot::{Chain, Robot};
+    use host::bilateral::EngageOptions;
 
-    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
-    let robot_path = root.join("robots/crane-x7.toml");
-    let robot = Robot::load(&robot_path).expect("robot file");
-    let options = RigOptions {
-        seed: 11,
-        clock: Clock::Lockstep,
-        ideal_current_loop: true,
-        ..RigOptions::default()
-    };
-    let mut rig = InProcessRig::spawn(
-        &robot_path,
-        &root.join("tasks/pick-place-right-to-left.toml"),
-        options,
-    )
-    .expect("rig");
-    let mut links = rig_links(&robot, &mut rig, Some(Duration::from_millis(200))).expect("links");
-    links
-        .wait_ready(Duration::from_secs(10))
-        .await
-        .expect("boards ready");
-    let layout = links.layout().clone();
-    let boards = links.boards().len();
+    let (_rig, mut pair, _robot) = rig_pair(11).await;
+    let layout = pair.links.layout().clone();
+    let boards = pair.links.boards().len();
     let names = layout.names.clone();
-    let coupling = Coupling::new(
-        layout,
-        Chain::from_robot(&robot),
-        CouplingOptions::default(),
-    );
-    let mut pair = Bilateral::new(links, coupling);
 
     let mut live = LiveView::start(loopback_options(), names.clone())
         .await
@@ -463,39 +435,11 @@ async fn the_teleoperation_hook_publishes_the_pair_and_its_status() {
 #[cfg(feature = "rig")]
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_safe_start_is_visible_in_the_live_view() {
-    use host::bilateral::{Bilateral, EngageOptions};
-    use host::coupling::{Coupling, CouplingOptions};
-    use host::rig::{rig_links, Clock, InProcessRig, RigOptions};
-    use robot::{Chain, Robot};
+    use host::bilateral::EngageOptions;
 
-    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
-    let robot_path = root.join("robots/crane-x7.toml");
-    let robot = Robot::load(&robot_path).expect("robot file");
-    let options = RigOptions {
-        seed: 12,
-        clock: Clock::Lockstep,
-        ideal_current_loop: true,
-        ..RigOptions::default()
-    };
-    let mut rig = InProcessRig::spawn(
-        &robot_path,
-        &root.join("tasks/pick-place-right-to-left.toml"),
-        options,
-    )
-    .expect("rig");
-    let mut links = rig_links(&robot, &mut rig, Some(Duration::from_millis(200))).expect("links");
-    links
-        .wait_ready(Duration::from_secs(10))
-        .await
-        .expect("boards ready");
-    let layout = links.layout().clone();
+    let (_rig, mut pair, robot) = rig_pair(12).await;
+    let layout = pair.links.layout().clone();
     let names = layout.names.clone();
-    let coupling = Coupling::new(
-        layout,
-        Chain::from_robot(&robot),
-        CouplingOptions::default(),
-    );
-    let mut pair = Bilateral::new(links, coupling);
 
     let mut live = LiveView::start(loopback_options(), names)
         .await
@@ -565,4 +509,47 @@ async fn the_safe_start_is_visible_in_the_live_view() {
     assert!(count("align") >= 1, "the alignment is shown");
     assert!(count("ramp") >= 1, "the gain ramp is shown");
     assert_eq!(got.last().map(|g| g.0.as_str()), Some("coupled"));
+}
+
+/// A bilateral pair on a fresh lockstep rig (ideal current loop, `seed`) doing
+/// pick-place-right-to-left, every board ready, and its robot; keep the rig alive while the
+/// pair runs.
+#[cfg(feature = "rig")]
+async fn rig_pair(
+    seed: u64,
+) -> (
+    host::rig::InProcessRig,
+    host::bilateral::Bilateral,
+    robot::Robot,
+) {
+    use host::coupling::{Coupling, CouplingOptions};
+    use host::rig::{rig_links, Clock, InProcessRig, RigOptions};
+    use robot::{Chain, Robot};
+
+    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let robot_path = root.join("robots/crane-x7.toml");
+    let robot = Robot::load(&robot_path).expect("robot file");
+    let options = RigOptions {
+        seed,
+        clock: Clock::Lockstep,
+        ideal_current_loop: true,
+        ..RigOptions::default()
+    };
+    let mut rig = InProcessRig::spawn(
+        &robot_path,
+        &root.join("tasks/pick-place-right-to-left.toml"),
+        options,
+    )
+    .expect("rig");
+    let mut links = rig_links(&robot, &mut rig, Some(Duration::from_millis(200))).expect("links");
+    links
+        .wait_ready(Duration::from_secs(10))
+        .await
+        .expect("boards ready");
+    let coupling = Coupling::new(
+        links.layout().clone(),
+        Chain::from_robot(&robot),
+        CouplingOptions::default(),
+    );
+    (rig, host::bilateral::Bilateral::new(links, coupling), robot)
 }
