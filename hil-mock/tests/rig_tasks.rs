@@ -41,8 +41,36 @@ fn every_shipped_task_succeeds_under_bilateral_teleoperation_ideal_current_loop(
             failed.push(format!("{name}: {:?}", e.outcome));
         }
         assert_eq!(lost, 0, "{name}: a perfect link loses no telemetry");
+        assert_eq!(
+            e.report.overflowed_to_host, 0,
+            "{name}: lockstep never outruns a host that reads"
+        );
     }
     assert!(failed.is_empty(), "{failed:#?}");
+}
+
+/// Lockstep with no board armed has nothing to wait for: the idle boards tick at their real
+/// rate instead of flooding a host that is still handshaking (a free-running idle rig made a
+/// slow host read its first armed telemetry behind stale frames, or lose it to a full stream).
+#[test]
+fn lockstep_rig_idles_at_real_time_until_armed() {
+    let handle = Rig::new(robot(), task("pick-place-right-to-left"), lockstep(3, true))
+        .unwrap()
+        .spawn_in_process()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(400));
+    let report = handle.stop();
+    println!(
+        "{} idle ticks: {:.3} s simulated in {:.3} s wall",
+        report.ticks, report.simulated, report.wall
+    );
+    assert!(report.ticks > 0, "the idle rig did not tick");
+    assert!(
+        report.simulated <= 1.25 * report.wall + 0.005,
+        "{:.3} s simulated in {:.3} s wall: idle lockstep ran faster than real time",
+        report.simulated,
+        report.wall
+    );
 }
 
 #[test]

@@ -130,10 +130,10 @@ fn run(args: Args) -> anyhow::Result<()> {
         status.episode_time,
         outcome
     );
-    if report.lockstep_timeouts > 0 || report.late_ticks > 0 {
+    if report.lockstep_timeouts > 0 || report.late_ticks > 0 || report.overflowed_to_host > 0 {
         println!(
-            "hil-mock: {} lockstep timeouts, {} late ticks",
-            report.lockstep_timeouts, report.late_ticks
+            "hil-mock: {} lockstep timeouts, {} late ticks, {} bytes to the host dropped unread",
+            report.lockstep_timeouts, report.late_ticks, report.overflowed_to_host
         );
     }
     for (arm, id, c) in &report.faults {

@@ -36,7 +36,9 @@
 //! also treats a session's Arm frames as one event: after the first Arm it waits (up to
 //! [`RigOptions::arm_timeout`]) for an Arm to every board not yet armed — of both arms with the
 //! operator (a teleoperation session arms both), of that arm in autonomous runs — so they are
-//! armed in the same tick. Before the episode every idle tick draws its sensor noise from the
+//! armed in the same tick. While no board is armed, nothing waits for the host and lockstep
+//! ticks at real time (idle boards at their real rate), so a host still handshaking is not
+//! flooded with telemetry. Before the episode every idle tick draws its sensor noise from the
 //! same seeds, so the arm tick does not depend on how long the boards idled.
 
 mod core;
@@ -238,6 +240,8 @@ pub struct RigReport {
     pub lockstep_timeouts: u64,
     /// Real time: ticks that started late by more than one servo period.
     pub late_ticks: u64,
+    /// Bytes to the host dropped because its stream was full (it did not read), all boards.
+    pub overflowed_to_host: u64,
     /// What the link faults did, per board (leader arm first, each in board-id order).
     pub faults: Vec<(Arm, u8, LinkFaultCounters)>,
     /// An error that ended the loop early, if any.

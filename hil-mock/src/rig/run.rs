@@ -185,9 +185,12 @@ pub(crate) async fn run(
     let start = Instant::now();
     let tokio_start = tokio::time::Instant::now();
     let period = Duration::from_secs_f64(dt);
+    // Lockstep with no board armed: the pace of the last idle tick (see below).
+    let mut idle_due: Option<tokio::time::Instant> = None;
     while !stop.requested() {
         lp.drain();
         let mut waited = false;
+        let idle;
         if lockstep && !lp.host_gone {
             // A session's Arm frames are one event: wait for the rest of them.
             if lp.boards.iter().any(|b| b.arm_seen) {
@@ -257,6 +260,7 @@ pub(crate) async fn run(
                 }
             }
             c.step();
+            idle = lockstep && !c.slots().iter().any(|s| s.is_armed());
             // Bytes that arrive from now on are for the next tick.
             lp.tick = c.tick();
             for (i, b) in lp.boards.iter_mut().enumerate() {
@@ -299,13 +303,26 @@ pub(crate) async fn run(
             } else {
                 tokio::time::sleep_until(due).await;
             }
-        } else if !waited {
-            // Let the stream readers run.
-            tokio::task::yield_now().await;
+        } else if idle {
+            // No board is armed, so nothing waits for the host: idle boards tick at their
+            // real rate. Run free, they would flood a host still handshaking, and a slow
+            // host would read its first armed telemetry behind stale frames or lose it to
+            // a full stream (seen: `hpm eval` in a debug build, "did not arm").
+            let now = tokio::time::Instant::now();
+            let due = idle_due.map_or(now, |d| (d + period).max(now - period));
+            idle_due = Some(due);
+            tokio::time::sleep_until(due).await;
+        } else {
+            idle_due = None;
+            if !waited {
+                // Let the stream readers run.
+                tokio::task::yield_now().await;
+            }
         }
     }
     report.wall = start.elapsed().as_secs_f64();
     report.simulated = report.ticks as f64 * dt;
+    report.overflowed_to_host = lp.links.ends.iter().map(|e| e.overflowed).sum();
     publish(&lp, &ids, &shared_counters);
     report.faults = ids
         .iter()
