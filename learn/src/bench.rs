@@ -1,5 +1,6 @@
-//! Machine limits for roofline comparisons: peak f32 FMA rate and read bandwidth, measured on
-//! the calling thread (one core).
+//! Machine limits for roofline comparisons: peak f32 FMA rate, peak int16 multiply-accumulate
+//! rate (the integer kernel's `vpmaddwd`) and read bandwidth, measured on the calling thread
+//! (one core).
 
 use crate::kernels::Isa;
 use std::hint::black_box;
@@ -60,6 +61,68 @@ fn fma_loop_generic<const A: usize, const L: usize>(
     }
     black_box(acc);
     A * L
+}
+
+/// Peak single-core int16×int16→int32 multiply-accumulates per second, as the integer kernel
+/// does them (AVX2 `vpmaddwd` + `vpaddd`: 16 per instruction pair; portable: scalar int32).
+pub fn peak_int_mac_per_second() -> f64 {
+    const ITERS: usize = 1_000_000;
+    let mut best = 0.0f64;
+    for _ in 0..3 {
+        let t = Instant::now();
+        let macs = int_mac_loop(ITERS);
+        let s = t.elapsed().as_secs_f64();
+        best = best.max((ITERS * macs) as f64 / s);
+    }
+    best
+}
+
+fn int_mac_loop(iters: usize) -> usize {
+    match Isa::detect() {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `detect` returned an AVX2-capable instruction set.
+        Isa::Avx512 | Isa::Avx2Fma => unsafe { int_mac_loop_avx2(iters) },
+        _ => {
+            // Scalar: 8 independent chains of `acc += a·b + c·d` in wrapping int32.
+            let mut acc = [1i32; 8];
+            let m = black_box([3i32, -5, 7, 11]);
+            for _ in 0..iters {
+                for a in acc.iter_mut() {
+                    *a = a
+                        .wrapping_mul(m[0])
+                        .wrapping_add(a.wrapping_mul(m[1]))
+                        .wrapping_add(m[2]);
+                }
+            }
+            black_box(acc);
+            8 * 2
+        }
+    }
+}
+
+/// 12 independent chains `v = v + madd(v, m)`: each madd is 16 int16 multiply-adds and
+/// depends on the previous one of its chain, so the loop cannot be hoisted.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn int_mac_loop_avx2(iters: usize) -> usize {
+    use std::arch::x86_64::*;
+    const CHAINS: usize = 12;
+    let m = _mm256_set1_epi16(black_box(3));
+    let mut acc: [__m256i; CHAINS] = std::array::from_fn(|k| _mm256_set1_epi32(k as i32 + 1));
+    for _ in 0..iters {
+        for a in acc.iter_mut() {
+            *a = _mm256_add_epi32(*a, _mm256_madd_epi16(*a, m));
+        }
+    }
+    let mut sink = [0i32; 8];
+    let mut total = _mm256_setzero_si256();
+    for a in acc {
+        total = _mm256_xor_si256(total, a);
+    }
+    // SAFETY: `sink` holds 8 i32.
+    unsafe { _mm256_storeu_si256(sink.as_mut_ptr().cast(), total) };
+    black_box(sink);
+    CHAINS * 16
 }
 
 /// Read bandwidth in bytes per second for a working set of `bytes` (summing f32 values),

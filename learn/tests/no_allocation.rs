@@ -83,9 +83,17 @@ fn no_planner_allocates_per_update() {
         ),
     ];
     // The reduced-precision primitive banks run other kernels: they must not allocate either.
-    for precision in [Precision::Bf16, Precision::Int8] {
+    // (Bf16 and Int8 keep an f32 L-to-F; Int8Int16 runs the L-to-F on the integer kernel too.)
+    // The integer kernel quantises activations into buffers sized at construction, for the
+    // primitive bank and for the 500-row L-to-F batch.
+    for precision in [Precision::Bf16, Precision::Int8, Precision::Int8Int16] {
         let cfg = SamplingConfig {
             primitive_precision: precision,
+            l_to_f_precision: if precision == Precision::Int8Int16 {
+                Precision::Int8Int16
+            } else {
+                Precision::F32
+            },
             ..SamplingConfig::default()
         };
         planners.push(Box::new(

@@ -228,9 +228,10 @@ fn invalid_sampling_config_is_rejected_naming_the_field() {
     assert!(err.to_string().contains("top_m"), "{err}");
 }
 
-/// The MC-MPC planners with a bf16 or int8 primitive bank: every command finite and inside
-/// limits that are not binding all the time, proportions summing to 1, and the command within
-/// the noise std (0.1) of the f32 planner's with the same seed (same noise stream).
+/// The MC-MPC planners with a bf16, int8 or integer-kernel (int8 × int16) primitive bank, and
+/// with the L-to-F MLP on the integer kernel too: every command finite and inside limits that
+/// are not binding all the time, proportions summing to 1, and the command within the noise std
+/// (0.1) of the f32 planner's with the same seed (same noise stream).
 #[test]
 fn reduced_precision_banks_give_finite_in_limit_commands() {
     use learn::kernels::Precision;
@@ -241,11 +242,12 @@ fn reduced_precision_banks_give_finite_in_limit_commands() {
         upper: vec![1.5; d],
     };
     let traj: Vec<f32> = (0..30 * d).map(|k| (k as f32 * 0.05).cos()).collect();
-    let build = |precision: Precision, playback: bool| -> Box<dyn Planner> {
+    let build = |(bank, l_to_f): (Precision, Precision), playback: bool| -> Box<dyn Planner> {
         let mut rw = RandomWeights::new(5);
         let cfg = SamplingConfig {
             seed: 9,
-            primitive_precision: precision,
+            primitive_precision: bank,
+            l_to_f_precision: l_to_f,
             ..SamplingConfig::default()
         };
         if playback {
@@ -255,9 +257,14 @@ fn reduced_precision_banks_give_finite_in_limit_commands() {
         }
     };
     for playback in [false, true] {
-        for precision in [Precision::Bf16, Precision::Int8] {
+        for precision in [
+            (Precision::Bf16, Precision::F32),
+            (Precision::Int8, Precision::F32),
+            (Precision::Int8Int16, Precision::F32),
+            (Precision::Int8Int16, Precision::Int8Int16),
+        ] {
             let mut p = build(precision, playback);
-            let mut reference = build(Precision::F32, playback);
+            let mut reference = build((Precision::F32, Precision::F32), playback);
             let (mut out, mut want) = (vec![0.0; d], vec![0.0; d]);
             let mut worst = 0.0f32;
             for k in 0..40 {

@@ -1,15 +1,17 @@
-//! Per-update latency of each planner, per storage precision of its primitive bank, at paper
-//! sizes on one core, next to the machine's limits measured in the same run (peak f32 FMA rate,
-//! read bandwidth for each planner's weights) and the planner's ratio to its roofline bound:
-//! the sum over its sequential phases (upper LSTM, primitive bank, L-to-F batch) of
-//! `max(weight bytes / bandwidth, FMAs / peak)`. For the MC-MPC planners the median time of
-//! every phase of the update is printed next to that phase's own bound.
+//! Per-update latency of each planner, per precision of its primitive bank (and, for the MC-MPC
+//! planners, of its L-to-F MLP), at paper sizes on one core, next to the machine's limits
+//! measured in the same run (peak f32 FMA rate, peak int16 multiply-accumulate rate of the
+//! integer kernel, read bandwidth for each planner's weights) and the planner's ratio to its
+//! roofline bound: the sum over its sequential phases (upper LSTM, primitive bank, L-to-F batch)
+//! of `max(weight bytes / bandwidth, MACs / peak)`, the peak being the integer one for phases
+//! computed in integers (`i8i16`). For the MC-MPC planners the median time of every phase of
+//! the update is printed next to that phase's own bound.
 //!
 //! Run: `taskset -c 1 cargo run --release -p hpm-learn --no-default-features --bin planner-bench`
 //! (`HPM_ISA=portable|avx2|avx512` forces a kernel; `--updates N` sets the sample count).
 
-use learn::bench::{median_p99, peak_fma_per_second, read_bandwidth};
-use learn::kernels::{Isa, Precision};
+use learn::bench::{median_p99, peak_fma_per_second, peak_int_mac_per_second, read_bandwidth};
+use learn::kernels::{Isa, Mlp, Precision};
 use learn::planner::{OutputLimits, PhaseTimes, Planner, SamplingConfig, SamplingPlanner};
 use learn::synthetic::{RandomWeights, Sizes};
 use std::time::Instant;
@@ -29,17 +31,53 @@ impl Subject {
     }
 }
 
-struct Case {
-    label: &'static str,
-    precision: Precision,
-    subject: Subject,
-    /// Sequential phases `(name, weight bytes, FMAs)`: the bound is Σ max(bytes/BW, FMAs/peak).
-    phases: Vec<(&'static str, usize, usize)>,
+/// One sequential phase of an update, for the roofline.
+#[derive(Clone, Copy)]
+struct Phase {
+    name: &'static str,
+    /// Weight bytes streamed.
+    bytes: usize,
+    /// Multiply-adds.
+    macs: usize,
+    /// Computed in integers (bounded by the integer peak) rather than f32 FMAs.
+    integer: bool,
 }
 
-/// Bytes the primitive bank streams per update in `precision`: weights, bias and (int8) one
-/// scale per output, with outputs padded to the kernel's 8-wide panels.
-fn bank_bytes(layers: &[(usize, usize)], primitives: usize, precision: Precision) -> usize {
+impl Phase {
+    fn new(name: &'static str, bytes: usize, macs: usize, precision: Precision) -> Self {
+        Self {
+            name,
+            bytes,
+            macs,
+            integer: precision == Precision::Int8Int16,
+        }
+    }
+}
+
+struct Case {
+    label: &'static str,
+    /// Precision of the primitive bank (or the baseline's lower MLP).
+    bank: Precision,
+    /// Precision of the L-to-F MLP (MC-MPC planners only).
+    l_to_f: Option<Precision>,
+    subject: Subject,
+    phases: Vec<Phase>,
+}
+
+/// Short column name of a precision.
+fn short(p: Precision) -> &'static str {
+    match p {
+        Precision::F32 => "f32",
+        Precision::Bf16 => "bf16",
+        Precision::Int8 => "int8",
+        Precision::Int8Int16 => "i8i16",
+    }
+}
+
+/// Bytes `copies` MLPs with these `(inputs, outputs)` layers stream per forward pass in
+/// `precision`: weights, bias and (int8) one scale per output, outputs padded to the kernels'
+/// 8-wide panels (and inputs to pairs for the integer kernel).
+fn mlp_bytes(layers: &[(usize, usize)], copies: usize, precision: Precision) -> usize {
     let per: usize = layers
         .iter()
         .map(|&(i, o)| {
@@ -48,10 +86,25 @@ fn bank_bytes(layers: &[(usize, usize)], primitives: usize, precision: Precision
                 Precision::F32 => i * o * 4 + o * 4,
                 Precision::Bf16 => i * o * 2 + o * 4,
                 Precision::Int8 => i * o + 2 * o * 4,
+                Precision::Int8Int16 => i.div_ceil(2) * 2 * o + 2 * o * 4,
             }
         })
         .sum();
-    per * primitives
+    per * copies
+}
+
+/// Peak rates measured in this run, per second.
+struct Peaks {
+    fma: f64,
+    int_mac: f64,
+}
+
+impl Peaks {
+    /// `max(bytes / bw, macs / peak)` of one phase, seconds.
+    fn bound(&self, p: &Phase, bw: f64) -> f64 {
+        let peak = if p.integer { self.int_mac } else { self.fma };
+        (p.bytes as f64 / bw).max(p.macs as f64 / peak)
+    }
 }
 
 fn main() {
@@ -85,81 +138,98 @@ fn main() {
     };
     let fma_of = |l: &[(usize, usize)]| l.iter().map(|&(i, o)| i * o).sum::<usize>();
     let lower_layers = mlp_layers(d + s.horizon * d, s.lower_width, s.lower_layers, d);
+    let ltof_layers = mlp_layers(2 * d, s.ltof_width, s.ltof_layers, d);
     let lower = fma_of(&lower_layers);
-    let ltof = fma_of(&mlp_layers(2 * d, s.ltof_width, s.ltof_layers, d));
+    let ltof = fma_of(&ltof_layers);
     let upper = lstm_fma(s.horizon * d);
     let upper_l = lstm_fma(s.horizon * d + s.primitives);
-    let bytes = |fma: usize| fma * 4;
-    let bank = |p: Precision| bank_bytes(&lower_layers, s.primitives, p);
+    let f32_bytes = |fma: usize| fma * 4;
+    let upper_phase = |macs: usize| Phase::new("upper LSTM", f32_bytes(macs), macs, Precision::F32);
+    let bank_phase = |p: Precision| {
+        Phase::new(
+            "primitive bank",
+            mlp_bytes(&lower_layers, s.primitives, p),
+            s.primitives * lower,
+            p,
+        )
+    };
+    let ltof_phase =
+        |p: Precision| Phase::new("L-to-F batch", mlp_bytes(&ltof_layers, 1, p), n * ltof, p);
 
     let lim = || OutputLimits::unbounded(d);
     let mut rw = RandomWeights::new(42);
     let traj: Vec<f32> = (0..2000 * d).map(|k| (k as f32 * 1e-3).sin()).collect();
     let mut cases: Vec<Case> = vec![Case {
         label: "baseline",
-        precision: Precision::F32,
+        bank: Precision::F32,
+        l_to_f: None,
         subject: Subject::Plain(Box::new(rw.baseline(&s, lim()))),
         phases: vec![
-            ("upper LSTM", bytes(upper), upper),
-            (
+            upper_phase(upper),
+            Phase::new(
                 "lower MLP",
-                bank_bytes(&lower_layers, 1, Precision::F32),
+                mlp_bytes(&lower_layers, 1, Precision::F32),
                 lower,
+                Precision::F32,
             ),
         ],
     }];
-    let precisions = [Precision::F32, Precision::Bf16, Precision::Int8];
+    let precisions = [
+        Precision::F32,
+        Precision::Bf16,
+        Precision::Int8,
+        Precision::Int8Int16,
+    ];
     for p in precisions {
         cases.push(Case {
             label: "learning",
-            precision: p,
+            bank: p,
+            l_to_f: None,
             subject: Subject::Plain(Box::new(rw.learning_in(&s, lim(), p))),
-            phases: vec![
-                ("upper LSTM", bytes(upper_l), upper_l),
-                ("primitive bank", bank(p), s.primitives * lower),
-            ],
+            phases: vec![upper_phase(upper_l), bank_phase(p)],
         });
     }
-    for p in precisions {
-        let c = SamplingConfig {
-            primitive_precision: p,
-            ..cfg.clone()
-        };
-        let planner = rw.sampling(&s, lim(), c).expect("valid sizes");
-        cases.push(Case {
-            label: "sampling",
-            precision: p,
-            subject: Subject::MonteCarlo(Box::new(planner)),
-            phases: vec![
-                ("upper LSTM", bytes(upper), upper),
-                ("primitive bank", bank(p), s.primitives * lower),
-                ("L-to-F batch", bytes(ltof), n * ltof),
-            ],
-        });
-    }
-    for p in precisions {
-        let c = SamplingConfig {
-            primitive_precision: p,
-            ..cfg.clone()
-        };
-        let planner = rw.playback(&s, &traj, lim(), c).expect("valid sizes");
-        cases.push(Case {
-            label: "playback",
-            precision: p,
-            subject: Subject::MonteCarlo(Box::new(planner)),
-            phases: vec![
-                ("primitive bank", bank(p), s.primitives * lower),
-                ("L-to-F batch", bytes(ltof), n * ltof),
-            ],
-        });
+    // (bank, L-to-F) precisions of the MC-MPC planners.
+    let mut combos: Vec<(Precision, Precision)> =
+        precisions.iter().map(|&p| (p, Precision::F32)).collect();
+    combos.push((Precision::Int8Int16, Precision::Int8Int16));
+    for playback in [false, true] {
+        for &(bank, l_to_f) in &combos {
+            let c = SamplingConfig {
+                primitive_precision: bank,
+                l_to_f_precision: l_to_f,
+                ..cfg.clone()
+            };
+            let (label, planner, mut phases) = if playback {
+                let planner = rw.playback(&s, &traj, lim(), c).expect("valid sizes");
+                ("playback", planner, vec![])
+            } else {
+                let planner = rw.sampling(&s, lim(), c).expect("valid sizes");
+                ("sampling", planner, vec![upper_phase(upper)])
+            };
+            phases.push(bank_phase(bank));
+            phases.push(ltof_phase(l_to_f));
+            cases.push(Case {
+                label,
+                bank,
+                l_to_f: Some(l_to_f),
+                subject: Subject::MonteCarlo(Box::new(planner)),
+                phases,
+            });
+        }
     }
 
-    let peak = peak_fma_per_second();
+    let peaks = Peaks {
+        fma: peak_fma_per_second(),
+        int_mac: peak_int_mac_per_second(),
+    };
     println!("kernel ISA: {:?}", Isa::from_env_or_detect());
     println!(
-        "peak f32 FMA rate (one core, {:?}): {:.1} GFMA/s",
+        "peak f32 FMA rate (one core, {:?}): {:.1} GFMA/s; peak int16 MAC rate (vpmaddwd): \
+         {:.1} GMAC/s",
         Isa::detect(),
-        peak / 1e9
+        peaks.fma / 1e9,
+        peaks.int_mac / 1e9
     );
     println!(
         "paper sizes: J={} n={} P={} upper LSTM {}x{}, lower MLP {}x{}, L-to-F {}x{}, {} samples",
@@ -175,23 +245,29 @@ fn main() {
         n
     );
     println!(
-        "{:<9} {:<5} {:>9} {:>9} {:>8} {:>9} {:>7} {:>9} {:>9} {:>9} {:>6}",
+        "{:<9} {:<5} {:<5} {:>9} {:>9} {:>8} {:>9} {:>7} {:>9} {:>9} {:>9} {:>6}",
         "planner",
-        "prec",
+        "bank",
+        "LtoF",
         "median",
         "p99",
         "weights",
         "read BW",
-        "MFMA",
+        "MMAC",
         "t_mem",
-        "t_fma",
+        "t_mac",
         "bound",
         "ratio"
     );
     let mut breakdowns = Vec::new();
     for mut c in cases {
-        let weight_bytes: usize = c.phases.iter().map(|p| p.1).sum();
-        let fmas: usize = c.phases.iter().map(|p| p.2).sum();
+        let weight_bytes: usize = c.phases.iter().map(|p| p.bytes).sum();
+        let macs: usize = c.phases.iter().map(|p| p.macs).sum();
+        let t_mac: f64 = c
+            .phases
+            .iter()
+            .map(|p| p.macs as f64 / if p.integer { peaks.int_mac } else { peaks.fma })
+            .sum();
         let bw = read_bandwidth(weight_bytes);
         let mut out = vec![0.0f32; d];
         let mut times = Vec::with_capacity(updates);
@@ -210,20 +286,20 @@ fn main() {
             }
         }
         let (med, p99) = median_p99(&mut times);
-        let phase_bound = |b: usize, f: usize| (b as f64 / bw).max(f as f64 / peak);
-        let bound: f64 = c.phases.iter().map(|&(_, b, f)| phase_bound(b, f)).sum();
+        let bound: f64 = c.phases.iter().map(|p| peaks.bound(p, bw)).sum();
         println!(
-            "{:<9} {:<5} {:>7.3}ms {:>7.3}ms {:>6.1}MB {:>5.1}GB/s {:>7.1} {:>7.3}ms {:>7.3}ms \
-             {:>7.3}ms {:>6.2}",
+            "{:<9} {:<5} {:<5} {:>7.3}ms {:>7.3}ms {:>6.1}MB {:>5.1}GB/s {:>7.1} {:>7.3}ms \
+             {:>7.3}ms {:>7.3}ms {:>6.2}",
             c.label,
-            format!("{:?}", c.precision).to_lowercase(),
+            short(c.bank),
+            c.l_to_f.map_or("-", short),
             med * 1e3,
             p99 * 1e3,
             weight_bytes as f64 / 1e6,
             bw / 1e9,
-            fmas as f64 / 1e6,
+            macs as f64 / 1e6,
             weight_bytes as f64 / bw * 1e3,
-            fmas as f64 / peak * 1e3,
+            t_mac * 1e3,
             bound * 1e3,
             med / bound
         );
@@ -242,8 +318,8 @@ fn main() {
             let bound_of = |name: &str| {
                 c.phases
                     .iter()
-                    .find(|p| p.0 == name)
-                    .map(|&(_, b, f)| phase_bound(b, f))
+                    .find(|p| p.name == name)
+                    .map(|p| peaks.bound(p, bw))
             };
             let bounds = [
                 bound_of("upper LSTM"),
@@ -252,18 +328,22 @@ fn main() {
                 bound_of("L-to-F batch"),
                 None,
             ];
-            breakdowns.push((c.label, c.precision, measured, bounds));
+            breakdowns.push((c.label, c.bank, c.l_to_f, measured, bounds));
         }
     }
     println!("phase medians of the MC-MPC updates (measured / roofline bound of that phase):");
     let names = ["plan", "prim. bank", "noise", "L-to-F", "weighting"];
-    print!("{:<9} {:<5}", "planner", "prec");
+    print!("{:<9} {:<5} {:<5}", "planner", "bank", "LtoF");
     for n in names {
         print!(" {n:>19}");
     }
     println!();
-    for (label, precision, measured, bounds) in breakdowns {
-        print!("{label:<9} {:<5}", format!("{precision:?}").to_lowercase());
+    for (label, bank, l_to_f, measured, bounds) in breakdowns {
+        print!(
+            "{label:<9} {:<5} {:<5}",
+            short(bank),
+            l_to_f.map_or("-", short)
+        );
         for (m, b) in measured.iter().zip(bounds) {
             match b {
                 Some(b) => print!(" {:>7.3}/{:.3}ms={:<4.1}", m * 1e3, b * 1e3, m / b),
@@ -272,30 +352,34 @@ fn main() {
         }
         println!();
     }
-    // The L-to-F batch on its own: compute-bound, so its floor is FMAs / peak.
-    let mut rw = RandomWeights::new(7);
-    let mut l_to_f = rw.mlp(2 * d, s.ltof_width, s.ltof_layers, d, n);
+    // The L-to-F batch on its own: compute-bound, so its floor is MACs / peak of its kind.
     let x: Vec<f32> = (0..n * 2 * d).map(|k| (k as f32 * 0.01).sin()).collect();
     let mut y = vec![0.0f32; n * d];
-    let mut times = Vec::new();
-    for _ in 0..updates.min(200) {
-        let t = Instant::now();
-        l_to_f.forward(&x, n, &mut y);
-        times.push(t.elapsed().as_secs_f64());
+    for precision in [Precision::F32, Precision::Int8Int16] {
+        let mut rw = RandomWeights::new(7);
+        let mut l_to_f = rw
+            .mlp(2 * d, s.ltof_width, s.ltof_layers, d, n)
+            .with_precision(precision);
+        let med = time_median(updates.min(200), || l_to_f.forward(&x, n, &mut y));
+        let mac = l_to_f.fma_per_row() * n;
+        let (peak, unit) = if precision == Precision::Int8Int16 {
+            (peaks.int_mac, "integer")
+        } else {
+            (peaks.fma, "f32")
+        };
+        println!(
+            "part: L-to-F {} on {n} samples ({:.1} M MACs, compute-bound floor {:.3} ms at the \
+             {unit} peak): median {:.3} ms, {:.1} GMAC/s = {:.0} % of that peak",
+            short(precision),
+            mac as f64 / 1e6,
+            mac as f64 / peak * 1e3,
+            med * 1e3,
+            mac as f64 / med / 1e9,
+            100.0 * mac as f64 / med / peak
+        );
     }
-    let (med, _) = median_p99(&mut times);
-    let fma = l_to_f.fma_per_row() * n;
-    println!(
-        "part: L-to-F on {n} samples ({:.1} M FMAs, compute-bound floor {:.3} ms at peak): \
-         median {:.3} ms, {:.1} GFMA/s = {:.0} % of peak",
-        fma as f64 / 1e6,
-        fma as f64 / peak * 1e3,
-        med * 1e3,
-        fma as f64 / med / 1e9,
-        100.0 * fma as f64 / med / peak
-    );
     for precision in precisions {
-        let mut bank: Vec<_> = (0..s.primitives)
+        let mut bank: Vec<Mlp> = (0..s.primitives)
             .map(|_| {
                 rw.mlp(d + s.horizon * d, s.lower_width, s.lower_layers, d, 1)
                     .with_precision(precision)
@@ -305,28 +389,38 @@ fn main() {
         let bw = read_bandwidth(bytes);
         let xin = vec![0.5f32; d + s.horizon * d];
         let mut out = vec![0.0f32; d];
-        let mut times = Vec::new();
-        for _ in 0..updates.min(100) {
-            let t = Instant::now();
+        let med = time_median(updates.min(100), || {
             for m in bank.iter_mut() {
                 m.forward(&xin, 1, &mut out);
             }
-            times.push(t.elapsed().as_secs_f64());
-        }
-        let (med, _) = median_p99(&mut times);
+        });
         let fma = s.primitives * lower;
         println!(
-            "part: primitive bank {precision:?} ({:.1} MB): median {:.3} ms = {:.1} GB/s, \
-             {:.1} GFMA/s; read bandwidth for that size {:.1} GB/s",
+            "part: primitive bank {} ({:.1} MB): median {:.3} ms = {:.1} GB/s, {:.1} GMAC/s; \
+             read bandwidth for that size {:.1} GB/s (floor {:.3} ms)",
+            short(precision),
             bytes as f64 / 1e6,
             med * 1e3,
             bytes as f64 / med / 1e9,
             fma as f64 / med / 1e9,
-            bw / 1e9
+            bw / 1e9,
+            bytes as f64 / bw * 1e3
         );
     }
     println!(
         "bound = Σ over sequential phases (upper LSTM, primitive bank, L-to-F batch) of \
-         max(bytes / read BW, FMAs / peak); ratio = median / bound (1.0 = roofline)."
+         max(bytes / read BW, MACs / peak), the integer peak for i8i16 phases; \
+         ratio = median / bound (1.0 = roofline)."
     );
+}
+
+/// Median wall time of `runs` calls of `f`, seconds.
+fn time_median(runs: usize, mut f: impl FnMut()) -> f64 {
+    let mut times = Vec::with_capacity(runs);
+    for _ in 0..runs {
+        let t = Instant::now();
+        f();
+        times.push(t.elapsed().as_secs_f64());
+    }
+    median_p99(&mut times).0
 }

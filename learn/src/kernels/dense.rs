@@ -8,11 +8,14 @@
 //! memory-bound primitive bank), and a batch reuses each loaded weight vector for 6 rows held in
 //! 12 accumulators (the compute-bound L-to-F batch, a register-blocked matrix-matrix product).
 //!
-//! Weights can be stored as f32 (default), bf16, or int8 with one scale per output channel;
-//! compute is always f32. One generic kernel serves every precision and instruction set: it is
+//! Weights can be stored as f32 (default), bf16, or int8 with one scale per output channel,
+//! computed in f32: one generic kernel serves these precisions and every instruction set: it is
 //! stamped out inside `#[target_feature]` functions for AVX2+FMA and AVX-512 (chosen at run time,
-//! see [`Isa`]) and compiled plainly as the portable fallback.
+//! see [`Isa`]) and compiled plainly as the portable fallback. [`Precision::Int8Int16`] keeps the
+//! same int8 weights but computes in integers (activations quantised to int16 per row, see
+//! [`super::integer`]).
 
+use super::integer::{PairPacked, QuantScratch};
 use super::isa::Isa;
 use crate::error::LearnError;
 
@@ -30,6 +33,12 @@ pub enum Precision {
     /// `scale[o] = max_i |W[i,o]| / 127`): a quarter of the bytes to stream; each weight is
     /// off by at most half a step, `scale[o] / 2`.
     Int8,
+    /// The same int8 weights, computed in integers: each input row is quantised to int16 with
+    /// its own scale (`max |x| / 32767`), products summed exactly in int32 (AVX2 `vpmaddwd`),
+    /// one f32 rescale per output. No int8→f32 conversion per weight; the activation rounding
+    /// adds at most `(s_x/2)·Σ_i |w_io|` to the weight rounding of [`Precision::Int8`].
+    #[serde(rename = "int8-int16")]
+    Int8Int16,
 }
 
 /// Width of a column panel (outputs computed together), elements.
@@ -45,6 +54,7 @@ enum Store {
     F32(Vec<f32>),
     Bf16(Vec<u16>),
     Int8 { q: Vec<i8>, scale: Vec<f32> },
+    Int8Pairs(PairPacked),
 }
 
 /// One dense layer with its panel-packed weights and bias.
@@ -109,20 +119,15 @@ impl Dense {
             Precision::F32 => Store::F32(pack(&w, i, o, p, |v| v)),
             Precision::Bf16 => Store::Bf16(pack(&w, i, o, p, f32_to_bf16)),
             Precision::Int8 => {
-                let mut scale = vec![0.0f32; p];
-                for (col, s) in scale.iter_mut().enumerate().take(o) {
-                    let max = (0..i).map(|r| w[r * o + col].abs()).fold(0.0f32, f32::max);
-                    *s = if max.is_finite() { max / 127.0 } else { 0.0 };
-                }
-                let q = pack_indexed(i, o, p, |r, col| {
-                    let s = scale[col];
-                    if s > 0.0 {
-                        (w[r * o + col] / s).round().clamp(-127.0, 127.0) as i8
-                    } else {
-                        0
-                    }
-                });
+                let scale = int8_scales(&w, i, o, p);
+                let q = pack_indexed(i, o, p, |r, col| int8_code(&w, o, &scale, r, col));
                 Store::Int8 { q, scale }
+            }
+            Precision::Int8Int16 => {
+                let scale = int8_scales(&w, i, o, p);
+                Store::Int8Pairs(PairPacked::new(i, o, &scale, |r, col| {
+                    int8_code(&w, o, &scale, r, col)
+                }))
             }
         };
         self
@@ -134,6 +139,7 @@ impl Dense {
             Store::F32(_) => Precision::F32,
             Store::Bf16(_) => Precision::Bf16,
             Store::Int8 { .. } => Precision::Int8,
+            Store::Int8Pairs(_) => Precision::Int8Int16,
         }
     }
 
@@ -164,6 +170,7 @@ impl Dense {
                     Store::F32(v) => v[at],
                     Store::Bf16(v) => bf16_to_f32(v[at]),
                     Store::Int8 { q, scale } => q[at] as f32 * scale[col],
+                    Store::Int8Pairs(pp) => pp.weight(r, col),
                 };
             }
         }
@@ -176,17 +183,52 @@ impl Dense {
             Store::F32(v) => v.len() * 4,
             Store::Bf16(v) => v.len() * 2,
             Store::Int8 { q, scale } => q.len() + scale.len() * 4,
+            Store::Int8Pairs(pp) => pp.bytes(),
         };
         w + self.bias.len() * 4
+    }
+
+    /// Scale of output channel `col` of int8 weights (`w ≈ scale·q`); `None` for f32/bf16.
+    pub fn int8_scale(&self, col: usize) -> Option<f32> {
+        match &self.store {
+            Store::Int8 { scale, .. } => scale.get(col).copied(),
+            Store::Int8Pairs(pp) => (col < self.outputs).then(|| pp.scale(col)),
+            _ => None,
+        }
+    }
+
+    /// Pins the instruction set this layer's kernel runs with (tests compare them); an
+    /// instruction set the CPU lacks falls back to the best one it has.
+    pub fn with_isa(mut self, isa: Isa) -> Self {
+        self.isa = isa.or_best_supported();
+        self
+    }
+
+    /// As [`forward`](Self::forward), with room for the quantised activations of the integer
+    /// kernel ([`Precision::Int8Int16`]) in `scratch` (no allocation if `scratch` was sized for
+    /// `batch` rows of this layer's inputs; other precisions do not touch it).
+    pub fn forward_with(&self, x: &[f32], batch: usize, y: &mut [f32], scratch: &mut QuantScratch) {
+        match &self.store {
+            Store::Int8Pairs(pp) => pp.forward(self.isa, x, batch, &self.bias, y, scratch),
+            _ => self.forward(x, batch, y),
+        }
     }
 
     /// `y[r] = x[r]·W + b` for `batch` rows; `x` is `[batch × inputs]`, `y` is
     /// `[batch × outputs]` (both row-major; extra trailing elements are ignored).
     ///
+    /// An [`Precision::Int8Int16`] layer allocates its activation scratch here on every call;
+    /// loops use [`forward_with`](Self::forward_with) instead.
+    ///
     /// # Panics
     /// If `x` or `y` is shorter than `batch` rows (a programming error of the caller, which
     /// sizes its buffers once at construction).
     pub fn forward(&self, x: &[f32], batch: usize, y: &mut [f32]) {
+        if let Store::Int8Pairs(pp) = &self.store {
+            let mut scratch = QuantScratch::new(batch, self.inputs);
+            pp.forward(self.isa, x, batch, &self.bias, y, &mut scratch);
+            return;
+        }
         let x = &x[..batch * self.inputs];
         let y = &mut y[..batch * self.outputs];
         let shape = Shape {
@@ -223,7 +265,31 @@ impl Dense {
             (Store::Int8 { q, scale }, _) => {
                 run::<Plain, i8>(shape, q, b, Some(scale), x, batch, y)
             }
+            (Store::Int8Pairs(_), _) => unreachable!("handled above"),
         }
+    }
+}
+
+/// Per-output int8 scales `max_i |W[i,o]| / 127` (`[padded]`, zero past `outputs` and for
+/// columns that are all zero or not finite).
+fn int8_scales(w: &[f32], inputs: usize, outputs: usize, padded: usize) -> Vec<f32> {
+    let mut scale = vec![0.0f32; padded];
+    for (col, s) in scale.iter_mut().enumerate().take(outputs) {
+        let max = (0..inputs)
+            .map(|r| w[r * outputs + col].abs())
+            .fold(0.0f32, f32::max);
+        *s = if max.is_finite() { max / 127.0 } else { 0.0 };
+    }
+    scale
+}
+
+/// int8 code of weight `(r, col)` of row-major `w` with `outputs` columns.
+fn int8_code(w: &[f32], outputs: usize, scale: &[f32], r: usize, col: usize) -> i8 {
+    let s = scale[col];
+    if s > 0.0 {
+        (w[r * outputs + col] / s).round().clamp(-127.0, 127.0) as i8
+    } else {
+        0
     }
 }
 

@@ -36,15 +36,20 @@ impl Isa {
     /// `avx512`) when it is set and supported, else [`Isa::detect`]. Used by benchmarks to
     /// compare kernels.
     pub fn from_env_or_detect() -> Self {
-        let best = Self::detect();
         let wanted = match std::env::var("HPM_ISA").as_deref() {
             Ok("portable") => Isa::Portable,
             Ok("avx2") => Isa::Avx2Fma,
             Ok("avx512") => Isa::Avx512,
-            _ => best,
+            _ => Self::detect(),
         };
-        if wanted.rank() <= best.rank() {
-            wanted
+        wanted.or_best_supported()
+    }
+
+    /// `self` if this CPU supports it, else the best instruction set it has.
+    pub fn or_best_supported(self) -> Self {
+        let best = Self::detect();
+        if self.rank() <= best.rank() {
+            self
         } else {
             best
         }

@@ -2,6 +2,8 @@
 //! buffers sized once at construction (no allocation per forward pass).
 
 use super::dense::{Dense, Precision};
+use super::integer::QuantScratch;
+use super::isa::Isa;
 use crate::error::LearnError;
 use serde::{Deserialize, Serialize};
 
@@ -43,6 +45,8 @@ pub struct Mlp {
     max_batch: usize,
     ping: Vec<f32>,
     pong: Vec<f32>,
+    /// Quantised activations for integer-kernel layers, sized for `max_batch` rows.
+    scratch: QuantScratch,
 }
 
 impl Mlp {
@@ -70,6 +74,7 @@ impl Mlp {
             }
         }
         let widest = layers.iter().map(Dense::outputs).max().unwrap_or(0);
+        let widest_in = layers.iter().map(Dense::inputs).max().unwrap_or(0);
         let max_batch = max_batch.max(1);
         Ok(Self {
             layers,
@@ -77,6 +82,7 @@ impl Mlp {
             max_batch,
             ping: vec![0.0; widest * max_batch],
             pong: vec![0.0; widest * max_batch],
+            scratch: QuantScratch::new(max_batch, widest_in),
         })
     }
 
@@ -87,6 +93,12 @@ impl Mlp {
             .into_iter()
             .map(|l| l.with_precision(precision))
             .collect();
+        self
+    }
+
+    /// Runs every layer with instruction set `isa` (or the best this CPU has below it).
+    pub fn with_isa(mut self, isa: Isa) -> Self {
+        self.layers = self.layers.into_iter().map(|l| l.with_isa(isa)).collect();
         self
     }
 
@@ -137,20 +149,21 @@ impl Mlp {
             self.max_batch
         );
         let last = self.layers.len() - 1;
+        let scratch = &mut self.scratch;
         if last == 0 {
-            self.layers[0].forward(x, batch, y);
+            self.layers[0].forward_with(x, batch, y, scratch);
             return;
         }
-        self.layers[0].forward(x, batch, &mut self.ping);
+        self.layers[0].forward_with(x, batch, &mut self.ping, scratch);
         self.activation
             .apply(&mut self.ping[..batch * self.layers[0].outputs()]);
         for k in 1..last {
             let layer = &self.layers[k];
-            layer.forward(&self.ping, batch, &mut self.pong);
+            layer.forward_with(&self.ping, batch, &mut self.pong, scratch);
             self.activation
                 .apply(&mut self.pong[..batch * layer.outputs()]);
             std::mem::swap(&mut self.ping, &mut self.pong);
         }
-        self.layers[last].forward(&self.ping, batch, y);
+        self.layers[last].forward_with(&self.ping, batch, y, scratch);
     }
 }

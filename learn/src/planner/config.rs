@@ -28,9 +28,13 @@ pub struct SamplingConfig {
     pub seed: u64,
     /// Storage precision of the primitive bank's weights: `f32` (default, equal to burn),
     /// `bf16` (half the bytes streamed per update, ~3 significant digits per weight) or `int8`
-    /// (a quarter, one scale per output channel). Compute stays f32; noise is still added after
-    /// the network.
+    /// (a quarter, one scale per output channel), `int8-int16` (the same int8 weights computed
+    /// in integers against int16-quantised activations, see `kernels::integer`). Noise is still
+    /// added after the network.
     pub primitive_precision: Precision,
+    /// Storage and compute precision of the L-to-F MLP run over all `P·S` samples: `f32`
+    /// (default, equal to burn) or any of the primitive bank's precisions.
+    pub l_to_f_precision: Precision,
 }
 
 impl Default for SamplingConfig {
@@ -48,6 +52,7 @@ impl Default for SamplingConfig {
             gamma: 1.0,
             seed: 0,
             primitive_precision: Precision::F32,
+            l_to_f_precision: Precision::F32,
         }
     }
 }

@@ -172,6 +172,7 @@ impl SamplingPlanner {
             .into_iter()
             .map(|m| m.with_precision(config.primitive_precision))
             .collect();
+        let l_to_f = l_to_f.with_precision(config.l_to_f_precision);
         let n = p * config.samples_per_primitive;
         if l_to_f.max_batch() < n {
             return Err(LearnError::Shape {
