@@ -1,6 +1,7 @@
 //! Cost of one emulated 20 kHz current-loop period on the host: the firmware's
-//! `CurrentLoop::step` against a [`SimMotor`] (`step_electrical`, sim-board's default four
-//! electrical sub-steps, and one), and the Gaussian noise generator alone, in ns per call.
+//! `CurrentLoop::step` against a [`SimMotor`] (`step_electrical`), the motor alone driven
+//! (one exactly solved period) and coasting (sub-stepped freewheel path), and the Gaussian
+//! noise generator alone, in ns per call.
 //!
 //! `taskset -c 1 cargo bench -p hpm-sim-board --bench current_period`
 //!
@@ -14,6 +15,7 @@ use std::hint::black_box;
 use std::time::Instant;
 
 use firmware::current_loop::{CurrentCommand, CurrentLoop, PowerStage};
+use firmware::hardware::PhasePwm;
 use sim_board::noise::NoiseSource;
 use sim_board::{SimMotor, SimMotorParams};
 
@@ -26,30 +28,48 @@ const RUNS: usize = 40;
 /// The 20 kHz PWM period, s.
 const DT: f32 = 50e-6;
 
-/// Runs `periods` PWM periods of the current loop plus the emulated motor; returns ns per
-/// period and the run's fingerprint (sum of the motor torques, final bus energy in J).
-fn current_period(substep: Option<f32>, periods: u32) -> (f64, f64, f64) {
-    let mut params = SimMotorParams::default();
-    if let Some(h) = substep {
-        params.electrical_max_substep = h;
-    }
+/// What one timed PWM period runs.
+#[derive(Debug, Clone, Copy)]
+enum Part {
+    /// The firmware's current loop against the driven motor.
+    CurrentLoop,
+    /// The motor alone, driven with fixed duties (one exactly solved period + sensors).
+    DrivenMotor,
+    /// The motor alone, power stage off (sub-stepped freewheel path + sensors).
+    CoastingMotor,
+}
+
+/// Runs `periods` PWM periods of `part`; returns ns per period and the run's fingerprint
+/// (sum of the motor torques, final bus energy in J).
+fn current_period(part: Part, periods: u32) -> (f64, f64, f64) {
+    let params = SimMotorParams::default();
     let mut sim = match SimMotor::new(params, 7) {
         Ok(sim) => sim,
         Err(e) => panic!("default parameters are valid: {e}"),
     };
     let mut current_loop = CurrentLoop::new();
     current_loop.configure(&params.motor_config(6000.0), 20.0, 1.0 / DT);
+    match part {
+        Part::CurrentLoop => {}
+        Part::DrivenMotor => {
+            sim.enable();
+            sim.set_duties([0.55, 0.475, 0.475]);
+        }
+        Part::CoastingMotor => sim.disable(),
+    }
     let velocity = 0.5;
     let mut angle = 0.0;
     let mut torque = 0.0;
     let t0 = Instant::now();
     for k in 0..periods {
-        let iq_ref = if (k / 200) % 2 == 0 { 2.0 } else { -2.0 };
-        let cmd = CurrentCommand {
-            iq_ref,
-            power: PowerStage::Drive,
-        };
-        black_box(current_loop.step(&mut sim, &cmd));
+        if let Part::CurrentLoop = part {
+            let iq_ref = if (k / 200) % 2 == 0 { 2.0 } else { -2.0 };
+            let cmd = CurrentCommand {
+                iq_ref,
+                power: PowerStage::Drive,
+            };
+            black_box(current_loop.step(&mut sim, &cmd));
+        }
         torque += sim.step_electrical(DT, angle, velocity);
         angle += velocity * DT as f64;
     }
@@ -83,14 +103,18 @@ fn fastest(f: impl Fn() -> f64) -> f64 {
 }
 
 fn main() {
-    for (name, substep) in [("4 sub-steps", None), ("1 sub-step ", Some(DT))] {
-        let (_, torque, bus) = current_period(substep, FINGERPRINT_PERIODS);
-        let ns = fastest(|| current_period(substep, TIMED_PERIODS).0);
+    for (name, part) in [
+        ("current loop + SimMotor", Part::CurrentLoop),
+        ("SimMotor alone, driven ", Part::DrivenMotor),
+        ("SimMotor alone, off    ", Part::CoastingMotor),
+    ] {
+        let (_, torque, bus) = current_period(part, FINGERPRINT_PERIODS);
+        let ns = fastest(|| current_period(part, TIMED_PERIODS).0);
         println!(
-            "current loop + SimMotor, {name}: {ns:7.1} ns per 50 µs period \
+            "{name}: {ns:7.1} ns per 50 µs period \
              (fingerprint: torque sum {torque:.17e}, bus energy {bus:.17e} J)"
         );
     }
     let noise = fastest(gaussian);
-    println!("NoiseSource::gaussian:                {noise:7.1} ns per sample");
+    println!("NoiseSource::gaussian:   {noise:7.1} ns per sample");
 }

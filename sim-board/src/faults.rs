@@ -181,7 +181,10 @@ impl FaultPlan {
 
     /// What is wrong at simulation time `t`, s: every active fault combined.
     pub fn active_at(&self, t: f64) -> ActiveFaults {
-        let mut a = ActiveFaults::default();
+        if self.faults.is_empty() {
+            return ActiveFaults::NONE;
+        }
+        let mut a = ActiveFaults::NONE;
         for f in self.faults.iter().filter(|f| f.is_active(t)) {
             match f.kind {
                 FaultKind::EncoderDropout { probability, error } => {
@@ -235,18 +238,23 @@ pub struct ActiveFaults {
     pub gate_driver_fault: bool,
 }
 
+impl ActiveFaults {
+    /// Nothing wrong.
+    pub const NONE: Self = Self {
+        encoder_dropout_probability: 0.0,
+        encoder_error: EncoderError::NoResponse,
+        encoder_stuck: false,
+        open_phase: [false; 3],
+        short_current: [0.0; 3],
+        bus_offset: 0.0,
+        current_sensor_stuck: [false; 3],
+        gate_driver_fault: false,
+    };
+}
+
 impl Default for ActiveFaults {
     fn default() -> Self {
-        Self {
-            encoder_dropout_probability: 0.0,
-            encoder_error: EncoderError::NoResponse,
-            encoder_stuck: false,
-            open_phase: [false; 3],
-            short_current: [0.0; 3],
-            bus_offset: 0.0,
-            current_sensor_stuck: [false; 3],
-            gate_driver_fault: false,
-        }
+        Self::NONE
     }
 }
 

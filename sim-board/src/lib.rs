@@ -2,7 +2,8 @@
 //!
 //! [`SimMotor`] is one joint: a three-phase inverter (averaged over the PWM period, with
 //! freewheel diodes when off), a star-connected PMSM (R, L, flux linkage, pole pairs; exact
-//! exponential integration, stable for any L/R), a gear, the joint's mechanics (inertia,
+//! exponential integration, stable for any L/R: a driven or braked period with every phase
+//! connected is solved exactly in one step, freewheeling in sub-steps), a gear, the joint's mechanics (inertia,
 //! viscous and Coulomb friction with stiction, gravity, external torque), and the sensors the
 //! firmware reads (current-sense ADC with gain, offset, noise and quantisation; a quantised
 //! absolute encoder; the bus voltage). A [`FaultPlan`] schedules encoder dropout, stuck
@@ -39,6 +40,7 @@ pub mod mechanics;
 pub mod motor;
 pub mod noise;
 pub mod params;
+pub mod period;
 pub mod pmsm;
 mod rounding;
 pub mod sensors;

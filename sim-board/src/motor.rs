@@ -13,9 +13,10 @@ use crate::inverter::{self, StageState};
 use crate::mechanics::{Gravity, JointMechanics};
 use crate::noise::NoiseSource;
 use crate::params::{ParamError, SimMotorParams};
+use crate::period::{ConnectedPeriod, PeriodOutcome};
 use crate::pmsm::{clarke, inverse_clarke, park, Discretisation, PmsmElectrical, SubstepOutcome};
 use crate::rounding;
-use crate::sensors::{encoder_reading, CurrentAdc};
+use crate::sensors::{AdcConverter, CurrentAdc, EncoderCounts};
 
 /// Most electrical sub-steps one call integrates (bounds the work of a huge `dt`).
 const MAX_SUBSTEPS: f64 = (1u32 << 20) as f64;
@@ -28,7 +29,8 @@ const STREAM_FAULTS: u64 = 3;
 /// Cumulative energy flows since construction, J.
 ///
 /// Electrically `bus = copper_loss + electromechanical + cut_off + Δ(magnetic energy)`, up to
-/// the sub-step quadrature of the copper loss.
+/// rounding in connected periods (solved exactly) and to the sub-step quadrature of the copper
+/// loss in freewheel/open-phase sub-steps.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct EnergyLedger {
     /// Drawn from the DC bus (negative = returned to it), J.
@@ -68,13 +70,16 @@ pub struct EnergyLedger {
 pub struct SimMotor {
     params: SimMotorParams,
     mechanics: JointMechanics,
-    adc: [CurrentAdc; 3],
+    adc: [AdcConverter; 3],
+    encoder: EncoderCounts,
     electrical: PmsmElectrical,
     discretisation: Discretisation,
     discretised_dt: f32,
     substeps: u32,
     /// The latest sub-step angle increment ωe·h, rad, and its `(sin, cos)`.
     rotation: (f32, (f32, f32)),
+    /// The exact whole-period constants for the latest connected period's length and speed.
+    period: ConnectedPeriod,
     stage: StageState,
     duties: [f32; 3],
     pending_duties: [f32; 3],
@@ -105,12 +110,15 @@ impl SimMotor {
     /// duties 0.5, no faults, noise drawn from `seed`. Fails if `params` does not validate.
     pub fn new(params: SimMotorParams, seed: u64) -> Result<Self, ParamError> {
         params.validate()?;
-        let adc = core::array::from_fn(|k| CurrentAdc {
-            gain: params.adc_gain[k],
-            offset: params.adc_offset[k],
-            noise_std: params.adc_noise_std,
-            bits: params.adc_bits,
-            range: params.adc_range,
+        let adc = core::array::from_fn(|k| {
+            CurrentAdc {
+                gain: params.adc_gain[k],
+                offset: params.adc_offset[k],
+                noise_std: params.adc_noise_std,
+                bits: params.adc_bits,
+                range: params.adc_range,
+            }
+            .converter()
         });
         let mechanics = JointMechanics {
             inertia: params.joint_inertia(),
@@ -124,11 +132,19 @@ impl SimMotor {
             params,
             mechanics,
             adc,
+            encoder: EncoderCounts::new(params.encoder_bits),
             electrical: PmsmElectrical::default(),
             discretisation: Discretisation::new(params.resistance, params.inductance, h),
             discretised_dt: h,
             substeps: 1,
             rotation: (0.0, (0.0, 1.0)),
+            period: ConnectedPeriod::new(
+                params.resistance,
+                params.inductance,
+                params.flux_linkage,
+                h,
+                0.0,
+            ),
             stage: StageState::Off,
             duties: [0.5; 3],
             pending_duties: [0.5; 3],
@@ -383,13 +399,44 @@ impl SimMotor {
         let p = &self.params;
         let lambda = p.flux_linkage;
         let omega_e = (p.pole_pairs as f64 * self.rotor_velocity()) as f32;
-        let h = self.discretisation.h;
+        let connected = !plant.open_phase.iter().any(|&open| open);
+        let torque_impulse = if connected && self.stage != StageState::Off {
+            // Driving or braking with every phase connected: the terminal voltages hold over
+            // the whole period (no diode can change state), so the period is solved exactly
+            // in one step (crate::period).
+            let terminal = match self.stage {
+                StageState::Drive => self.duties.map(|d| d * bus),
+                _ => [0.0; 3],
+            };
+            let v = clarke(terminal);
+            if self.period.h.to_bits() != dt.to_bits()
+                || self.period.omega.to_bits() != omega_e.to_bits()
+            {
+                self.period = ConnectedPeriod::new(p.resistance, p.inductance, lambda, dt, omega_e);
+            }
+            let start = math::sin_cos(self.electrical_angle_at(self.angle));
+            let out = self.period.step(&mut self.electrical, v, start);
+            self.book_period(&out)
+        } else {
+            self.substepped(bus, omega_e, plant.open_phase)
+        };
+        let rotor_torque = torque_impulse / dt as f64;
+        self.motor_torque =
+            self.params.direction as f64 * self.params.gear_ratio as f64 * rotor_torque;
+        self.motor_torque
+    }
+
+    /// Integrates the period in sub-steps of the discretised length, with the back-EMF held
+    /// at each sub-step's midpoint angle and the legs chosen afresh each sub-step (freewheel
+    /// diodes, open phases); returns the torque impulse on the rotor, N·m·s.
+    fn substepped(&mut self, bus: f32, omega_e: f32, open: [bool; 3]) -> f64 {
+        let lambda = self.params.flux_linkage;
         let discretisation = self.discretisation;
-        let mut torque_impulse = 0.0f64; // at the rotor, N·m·s
-                                         // The rotor turns at constant speed through the step: the electrical angle at each
-                                         // sub-step's midpoint is the first one turned by ωe·h per sub-step, so one sincos of
-                                         // the first midpoint and one of the increment (kept while ωe·h stays the same) replace
-                                         // one per sub-step.
+        let h = discretisation.h;
+        // The rotor turns at constant speed through the step: the electrical angle at each
+        // sub-step's midpoint is the first one turned by ωe·h per sub-step, so one sincos of
+        // the first midpoint and one of the increment (kept while ωe·h stays the same) replace
+        // one per sub-step.
         let t_mid = 0.5 * h as f64;
         let (mut s, mut c) =
             math::sin_cos(self.electrical_angle_at(self.angle + self.velocity * t_mid));
@@ -398,37 +445,13 @@ impl SimMotor {
         } else {
             (0.0, 1.0)
         };
-        let connected = !plant.open_phase.iter().any(|&open| open);
-        if connected && self.stage != StageState::Off {
-            // Driving or braking with every phase connected: the terminal voltages hold over
-            // the whole period (no diode can change state), so their Clarke transform is
-            // computed once.
-            let terminal = match self.stage {
-                StageState::Drive => self.duties.map(|d| d * bus),
-                _ => [0.0; 3],
-            };
-            let v = clarke(terminal);
-            let r = self.params.resistance;
-            for _ in 0..self.substeps {
-                let emf = [-omega_e * lambda * s, omega_e * lambda * c];
-                let out = self
-                    .electrical
-                    .substep_connected(v, emf, r, &discretisation);
-                torque_impulse += self.book(&out, s, c);
-                (s, c) = (s * dc + c * ds, c * dc - s * ds);
-            }
-        } else {
-            for _ in 0..self.substeps {
-                let emf = [-omega_e * lambda * s, omega_e * lambda * c];
-                torque_impulse +=
-                    self.electrical_substep(bus, emf, (s, c), plant.open_phase, &discretisation);
-                (s, c) = (s * dc + c * ds, c * dc - s * ds);
-            }
+        let mut torque_impulse = 0.0f64;
+        for _ in 0..self.substeps {
+            let emf = [-omega_e * lambda * s, omega_e * lambda * c];
+            torque_impulse += self.electrical_substep(bus, emf, (s, c), open, &discretisation);
+            (s, c) = (s * dc + c * ds, c * dc - s * ds);
         }
-        let rotor_torque = torque_impulse / dt as f64;
-        self.motor_torque =
-            self.params.direction as f64 * self.params.gear_ratio as f64 * rotor_torque;
-        self.motor_torque
+        torque_impulse
     }
 
     /// `(sin, cos)` of the electrical angle `increment` the rotor turns per sub-step, rad;
@@ -505,6 +528,16 @@ impl SimMotor {
         (kt * iq * out.duration) as f64
     }
 
+    /// Adds an exactly solved period's energy flows to the ledger; returns its rotor torque
+    /// impulse, N·m·s.
+    fn book_period(&mut self, out: &PeriodOutcome) -> f64 {
+        self.energy.bus += out.bus_energy as f64;
+        self.energy.copper_loss += out.copper_loss as f64;
+        self.energy.electromechanical += out.converted as f64;
+        let kt = 1.5 * self.params.pole_pairs as f32 * self.params.flux_linkage;
+        (kt * out.mean_dq[1] * out.duration) as f64
+    }
+
     /// Samples the current, bus and encoder readings for the present state and time.
     fn sample_sensors(&mut self) {
         self.active = self.plan.active_at(self.time);
@@ -540,7 +573,7 @@ impl SimMotor {
             }
         } else {
             self.encoder_frozen = None;
-            self.last_encoder = encoder_reading(self.rotor_angle(), self.params.encoder_bits);
+            self.last_encoder = self.encoder.reading(self.rotor_angle());
             self.last_encoder_at = self.angle;
         }
     }
@@ -602,10 +635,7 @@ impl Encoder for SimMotor {
         if self.angle.to_bits() == self.last_encoder_at.to_bits() {
             return Ok(self.last_encoder);
         }
-        Ok(encoder_reading(
-            self.rotor_angle(),
-            self.params.encoder_bits,
-        ))
+        Ok(self.encoder.reading(self.rotor_angle()))
     }
 }
 

@@ -58,8 +58,11 @@ pub struct SimMotorParams {
     pub adc_noise_std: f32,
     /// Encoder resolution, bits per turn (1..=24; 14 for an AS5047P).
     pub encoder_bits: u8,
-    /// Longest electrical integration sub-step, s. Each `step(dt)` is split into
-    /// `ceil(dt / electrical_max_substep)` exactly discretised sub-steps.
+    /// Longest electrical integration sub-step, s, where sub-steps are used: with the power
+    /// stage off or a phase open (freewheel diodes, open-phase faults) each `step(dt)` is
+    /// split into `ceil(dt / electrical_max_substep)` exactly discretised sub-steps. Driving
+    /// or braking with every phase connected, a step is solved exactly as one whole period
+    /// ([`crate::period`]) whatever this is.
     pub electrical_max_substep: f32,
     /// A shorted phase leg makes the gate driver report a fault when its short current is at
     /// least this, A.

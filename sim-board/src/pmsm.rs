@@ -192,8 +192,9 @@ impl PmsmElectrical {
 
     /// Advances one sub-step with all three phases connected to terminal voltages whose
     /// Clarke transform is `v` (αβ, V), back-EMF `emf` (αβ, V, held over the sub-step) and
-    /// resistance `r` (Ω). The same as [`PmsmElectrical::substep`] with no open leg; the
-    /// emulation's hot path calls it directly with `v` computed once per PWM period.
+    /// resistance `r` (Ω). The same as [`PmsmElectrical::substep`] with no open leg. (The
+    /// emulation solves connected periods whole, [`crate::period`]; sub-stepping with this
+    /// is what it did before, and what the tests compare that with.)
     #[inline]
     pub fn substep_connected(
         &mut self,

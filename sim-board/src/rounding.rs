@@ -43,8 +43,20 @@ pub fn roundf(x: f32) -> f32 {
     }
 }
 
+/// 1.5·2²³: adding and subtracting it rounds an f32 of magnitude ≤ 2²² to an integer.
+const ROUND_MAGIC: f32 = 12_582_912.0;
+
+/// `x` rounded to the nearest integer, ties to even, for |x| ≤ 2²² (callers clamp first),
+/// branch-free: adding 1.5·2²³ leaves no fraction bits, and the round-to-nearest-even of that
+/// addition is the rounding. Outside that range the result is wrong; NaN stays NaN.
+#[inline(always)]
+pub fn round_small(x: f32) -> f32 {
+    (x + ROUND_MAGIC) - ROUND_MAGIC
+}
+
 #[cfg(test)]
 mod tests {
+    extern crate std;
     use super::*;
     use rand_core::{Rng, SeedableRng};
     use rand_xoshiro::Xoshiro128PlusPlus;
@@ -112,6 +124,35 @@ mod tests {
                 fast.to_bits() == exact.to_bits() || (fast.is_nan() && exact.is_nan()),
                 "roundf({x:e}) = {fast:e}, libm {exact:e}"
             );
+        }
+    }
+
+    #[test]
+    fn round_small_rounds_to_nearest_even_within_its_range() {
+        let mut rng = Xoshiro128PlusPlus::seed_from_u64(3);
+        let limit = 4_194_304.0f32; // 2²²
+        let random = (0..400_000).map(|_| {
+            let bits = rng.next_u32();
+            if bits & 1 == 0 {
+                (bits >> 1) as f32 / 2_147_483_648.0 * 2.0 * limit - limit
+            } else {
+                (bits >> 8) as f32 / 1024.0 - 8192.0
+            }
+        });
+        let special = [
+            0.0f32,
+            0.5,
+            1.5,
+            2.5,
+            -0.5,
+            -1.5,
+            limit,
+            -limit,
+            limit - 0.5,
+        ];
+        for x in special.into_iter().chain(random) {
+            let exact = x.round_ties_even();
+            assert_eq!(round_small(x), exact, "round_small({x:e})");
         }
     }
 }

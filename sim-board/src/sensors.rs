@@ -3,7 +3,7 @@
 use core::f64::consts::TAU;
 
 use crate::noise::NoiseSource;
-use crate::rounding::{floor, roundf};
+use crate::rounding::{round_small, roundf};
 
 /// A bipolar current-sense channel: gain error, offset, Gaussian noise, then an N-bit
 /// converter over `±range` (readings saturate at the ends of the range).
@@ -28,45 +28,138 @@ impl CurrentAdc {
         2.0 * self.range / (1u32 << self.bits) as f32
     }
 
-    /// The reading of true current `current`, A, drawing noise from `noise`.
+    /// This channel with its constants folded into converter codes, for sampling often.
+    pub fn converter(&self) -> AdcConverter {
+        let lsb = self.lsb();
+        let per_code = 1.0 / lsb;
+        let half = (1i64 << (self.bits - 1)) as f32;
+        AdcConverter {
+            codes_per_amp: self.gain * per_code,
+            offset_codes: self.offset * per_code,
+            noise_codes: self.noise_std * per_code,
+            codes_per_reading_amp: per_code,
+            lowest: -half,
+            highest: half - 1.0,
+            lsb,
+            wide: self.bits > MAX_FAST_ROUND_BITS,
+        }
+    }
+
+    /// The reading of true current `current`, A, drawing noise from `noise` (the same as
+    /// [`AdcConverter::sample`] of [`CurrentAdc::converter`]).
     #[inline]
     pub fn sample(&self, current: f32, noise: &mut NoiseSource) -> f32 {
-        let noisy = if self.noise_std > 0.0 {
-            self.gain * current + self.offset + self.noise_std * noise.gaussian()
-        } else {
-            self.gain * current + self.offset
-        };
-        self.quantise(noisy)
+        self.converter().sample(current, noise)
     }
 
     /// `value`, A, rounded to the nearest code and clamped to the converter's codes.
     #[inline]
     pub fn quantise(&self, value: f32) -> f32 {
-        let lsb = self.lsb();
-        let half = (1i64 << (self.bits - 1)) as f32;
-        let code = roundf(value / lsb);
-        // A NaN input reads as the lowest code, like a railed converter.
-        let code = if code >= half - 1.0 {
-            half - 1.0
-        } else if code > -half {
-            code
+        self.converter().quantise(value)
+    }
+}
+
+/// Widest converter whose codes [`round_small`] rounds (codes up to 2²² in magnitude).
+const MAX_FAST_ROUND_BITS: u8 = 23;
+
+/// A [`CurrentAdc`] with gain, offset, noise and range expressed in converter codes: one
+/// sample is a multiply-add, a clamp and a branch-free rounding, with no division.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AdcConverter {
+    /// Codes per ampere of true current (gain / lsb).
+    codes_per_amp: f32,
+    /// The offset, codes.
+    offset_codes: f32,
+    /// The noise standard deviation, codes.
+    noise_codes: f32,
+    /// Codes per ampere of an already gained value (1 / lsb).
+    codes_per_reading_amp: f32,
+    /// Lowest and highest code.
+    lowest: f32,
+    highest: f32,
+    /// One code, A.
+    lsb: f32,
+    /// More than [`MAX_FAST_ROUND_BITS`] bits: round with libm.
+    wide: bool,
+}
+
+impl AdcConverter {
+    /// The reading of true current `current`, A, drawing one Gaussian from `noise` unless
+    /// the channel is noiseless: `(gain·current + offset + σ·n)` rounded to the nearest code
+    /// (ties to even) and clamped to the converter's codes, A.
+    #[inline]
+    pub fn sample(&self, current: f32, noise: &mut NoiseSource) -> f32 {
+        let mut codes = self.codes_per_amp * current + self.offset_codes;
+        if self.noise_codes > 0.0 {
+            codes += self.noise_codes * noise.gaussian();
+        }
+        self.reading(codes)
+    }
+
+    /// `value`, A, rounded to the nearest code and clamped to the converter's codes.
+    #[inline]
+    pub fn quantise(&self, value: f32) -> f32 {
+        self.reading(value * self.codes_per_reading_amp)
+    }
+
+    /// The reading, A, of a converter input of `codes` (fractional) codes. The clamp comes
+    /// first (the bounds are whole codes, so clamping then rounding is rounding then
+    /// clamping); a NaN input reads as the lowest code, like a railed converter.
+    #[inline(always)]
+    fn reading(&self, codes: f32) -> f32 {
+        let clamped = codes.max(self.lowest).min(self.highest);
+        let code = if self.wide {
+            roundf(clamped)
         } else {
-            -half
+            round_small(clamped)
         };
-        code * lsb
+        code * self.lsb
+    }
+}
+
+/// An absolute single-turn encoder's quantiser with its constants folded: the reading is the
+/// rotor angle rounded down to a whole count, in `0..TAU`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EncoderCounts {
+    /// Counts per radian.
+    counts_per_rad: f64,
+    /// Radians per count.
+    rad_per_count: f64,
+    /// Counts per turn − 1 (a power of two minus one: the count within the turn is the
+    /// unwrapped count's low bits).
+    mask: i64,
+}
+
+impl EncoderCounts {
+    /// The quantiser of a `bits`-bit encoder (1..=24 bits per turn).
+    pub fn new(bits: u8) -> Self {
+        let counts = (1u64 << bits) as f64;
+        Self {
+            counts_per_rad: counts / TAU,
+            rad_per_count: TAU / counts,
+            mask: (1i64 << bits) - 1,
+        }
+    }
+
+    /// The reading of unwrapped rotor angle `rotor_angle`, rad: rounded down to a whole
+    /// count, within one turn, rad (a non-finite angle reads 0).
+    #[inline]
+    pub fn reading(&self, rotor_angle: f64) -> f32 {
+        let x = rotor_angle * self.counts_per_rad;
+        if !x.is_finite() {
+            return 0.0;
+        }
+        // Round down: truncation, one less where it rounded a negative value up.
+        let truncated = x as i64;
+        let count = truncated - i64::from((truncated as f64) > x);
+        ((count & self.mask) as f64 * self.rad_per_count) as f32
     }
 }
 
 /// An absolute single-turn encoder of `bits` bits per turn: the reading is the rotor angle
-/// rounded down to a whole count, in `0..TAU`.
+/// rounded down to a whole count, in `0..TAU` (see [`EncoderCounts`]).
 pub fn encoder_reading(rotor_angle: f64, bits: u8) -> f32 {
-    let counts = (1u64 << bits) as f64;
-    let turn_fraction = rotor_angle / TAU - floor(rotor_angle / TAU);
-    let mut count = floor(turn_fraction * counts);
-    if count.is_nan() || count >= counts {
-        count = 0.0; // rounding of a fraction just below 1, or NaN
-    }
-    (count * (TAU / counts)) as f32
+    EncoderCounts::new(bits).reading(rotor_angle)
 }
 
 #[cfg(test)]
