@@ -5,6 +5,7 @@
 use crate::bilateral::EngageOptions;
 use crate::coupling::Coupling;
 use crate::execute::Executor;
+use crate::reference_limit::ReferenceLimit;
 use crate::rig::{rig_links, Clock, InProcessRig, RigOptions};
 use crate::state::ArmLayout;
 use dataset::{DatasetWriter, Tick};
@@ -68,6 +69,8 @@ pub struct TrialResult {
     pub plan_max_us: f64,
     /// Planner updates that failed (command held).
     pub plan_errors: u64,
+    /// Servo ticks in which the virtual leader was slowed to its speed limit.
+    pub slowed_ticks: u64,
 }
 
 /// Proportions over one trial, for plots: (time s, one weight per primitive) per update.
@@ -293,7 +296,9 @@ async fn trial(
         .and_then(|g| layout.names.iter().position(|n| n == &g.joint));
     let servo_hz = f64::from(robot.boards.servo_hz);
     let coupling = Coupling::for_robot(robot);
-    let mut exec = Executor::new(links, coupling, planner, model.manifest().decimation);
+    let limit = ReferenceLimit::for_robot(robot);
+    let decimation = model.manifest().decimation;
+    let mut exec = Executor::new(links, coupling, limit, planner, decimation);
     // A fault leaves the rig held at its tick until we stop the boards: judge the scene first.
     exec.defer_stop_on_fault();
     let mut result = TrialResult {
@@ -309,6 +314,7 @@ async fn trial(
         plan_mean_us: 0.0,
         plan_max_us: 0.0,
         plan_errors: 0,
+        slowed_ticks: 0,
     };
     let ticks = (task.duration * servo_hz).round() as usize;
     let mut episode = writer.map(|w| w.begin_episode(&task.name));
@@ -394,6 +400,7 @@ async fn trial(
     }
     result.plan_max_us = 1e6 * t.max_s;
     result.plan_errors = t.errors;
+    result.slowed_ticks = t.slowed_ticks;
     exec.disengage(Duration::from_secs(1)).await;
     exec.links.shutdown().await;
     let _ = rig.handle.stop();

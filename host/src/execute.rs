@@ -13,6 +13,7 @@ use crate::error::HostError;
 use crate::link::ArmSide;
 use crate::pair::{LinkNote, PairLinks};
 use crate::planner_thread::{PlannerThread, ThreadCounters};
+use crate::reference_limit::ReferenceLimit;
 use crate::state::ArmState;
 use learn::planner::Planner;
 use protocol::{ArmMode, Mode};
@@ -30,6 +31,9 @@ pub struct PlanTiming {
     pub total_s: f64,
     /// Longest `update`, s.
     pub max_s: f64,
+    /// Servo ticks in which the virtual leader was slowed to its speed limit
+    /// ([`ReferenceLimit`]): the prediction moved faster than the follower may be led.
+    pub slowed_ticks: u64,
 }
 
 impl PlanTiming {
@@ -57,8 +61,12 @@ pub struct Executor {
     run: Run,
     name: &'static str,
     decimation: u64,
-    /// The planner's latest predicted leader state.
+    /// The virtual leader the follower tracks: the planner's prediction within `limit`.
     pub leader: ArmState,
+    /// The planner's latest predicted leader state.
+    pub predicted_leader: ArmState,
+    /// Speed, position and torque limits between the prediction and the virtual leader.
+    pub limit: ReferenceLimit,
     /// The proportions of the latest update (empty for the baseline).
     pub proportions: Vec<f32>,
     timing: PlanTiming,
@@ -75,11 +83,13 @@ impl Executor {
     pub fn new(
         links: PairLinks,
         coupling: Coupling,
+        limit: ReferenceLimit,
         planner: Box<dyn Planner>,
         decimation: usize,
     ) -> Executor {
         let name = planner.name();
-        Executor::build(links, coupling, Run::Inline(planner), name, decimation)
+        let run = Run::Inline(planner);
+        Executor::build(links, coupling, limit, run, name, decimation)
     }
 
     /// As [`Executor::new`], with the planner on its own thread ([`PlannerThread`]): its
@@ -88,18 +98,22 @@ impl Executor {
     pub fn threaded(
         links: PairLinks,
         coupling: Coupling,
+        limit: ReferenceLimit,
         planner: Box<dyn Planner>,
         decimation: usize,
     ) -> std::io::Result<Executor> {
         let name = planner.name();
         let dim = planner.state_dim();
         let run = Run::Thread(PlannerThread::spawn(planner, dim)?);
-        Ok(Executor::build(links, coupling, run, name, decimation))
+        Ok(Executor::build(
+            links, coupling, limit, run, name, decimation,
+        ))
     }
 
     fn build(
         links: PairLinks,
         coupling: Coupling,
+        limit: ReferenceLimit,
         run: Run,
         name: &'static str,
         decimation: usize,
@@ -112,6 +126,8 @@ impl Executor {
             name,
             decimation: decimation.max(1) as u64,
             leader: ArmState::zeros(j),
+            predicted_leader: ArmState::zeros(j),
+            limit,
             proportions: Vec::new(),
             timing: PlanTiming::default(),
             state: Vec::with_capacity(3 * j),
@@ -132,7 +148,10 @@ impl Executor {
 
     /// The planner's counters so far.
     pub fn timing(&self) -> PlanTiming {
-        self.timing
+        PlanTiming {
+            slowed_ticks: self.limit.slowed_ticks,
+            ..self.timing
+        }
     }
 
     /// The planner thread's counters (zero when the planner runs inline).
@@ -193,6 +212,7 @@ impl Executor {
 
     /// The follower's command from the present virtual leader and follower state, sent.
     fn respond(&mut self) {
+        self.limit.step(&self.predicted_leader, &mut self.leader);
         self.coupling.step(&self.leader, &self.links.follower);
         self.links
             .send(ArmSide::Follower, &self.coupling.follower_cmd);
@@ -246,12 +266,11 @@ impl Executor {
             self.timing.errors += 1;
             return;
         }
-        let j = self.leader.theta.len();
-        self.leader.theta.copy_from_slice(&self.predicted[..j]);
-        self.leader.omega.copy_from_slice(&self.predicted[j..2 * j]);
-        self.leader
-            .tau
-            .copy_from_slice(&self.predicted[2 * j..3 * j]);
+        let (j, p) = (self.leader.theta.len(), &self.predicted);
+        let target = &mut self.predicted_leader;
+        target.theta.copy_from_slice(&p[..j]);
+        target.omega.copy_from_slice(&p[j..2 * j]);
+        target.tau.copy_from_slice(&p[2 * j..3 * j]);
     }
 
     fn halt(&mut self) {
@@ -319,6 +338,7 @@ impl Executor {
         for (l, f) in self.leader.tau.iter_mut().zip(&self.links.follower.tau) {
             *l = -f;
         }
+        self.predicted_leader.clone_from(&self.leader);
     }
 
     /// Stops every board and waits (up to `limit`) until they report Stopped.

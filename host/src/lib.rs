@@ -9,7 +9,8 @@
 //! - [`record`]: recording episodes into a LeRobotDataset v3 folder;
 //! - `live` (feature `foxglove`): a live view of the pair in Foxglove over its WebSocket;
 //! - [`execute`]: a trained planner in place of the leader arm (autonomous execution), in
-//!   the host cycle or on its own thread ([`planner_thread`]);
+//!   the host cycle or on its own thread ([`planner_thread`]), its prediction within the
+//!   joints' limits ([`reference_limit`]);
 //! - `eval` (feature `rig`): closed-loop trials of a model on the rig, success rates;
 //! - [`plot`]: PNG plots of a recorded episode;
 //! - [`report`]: the success-rate table (paper form, Wilson intervals) and its plots;
@@ -33,6 +34,7 @@ pub mod pair;
 pub mod planner_thread;
 pub mod plot;
 pub mod record;
+pub mod reference_limit;
 pub mod report;
 #[cfg(feature = "rig")]
 pub mod rig;

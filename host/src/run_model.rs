@@ -13,6 +13,7 @@ use clap::Args;
 use host::bilateral::EngageOptions;
 use host::coupling::Coupling;
 use host::execute::Executor;
+use host::reference_limit::ReferenceLimit;
 use host::state::ArmLayout;
 use host::task::TaskInfo;
 use learn::model::{Expectation, Model, PlannerKind};
@@ -88,12 +89,13 @@ async fn drive(
     };
     let servo_hz = f64::from(robot.boards.servo_hz);
     let coupling = Coupling::for_robot(&robot);
+    let limit = ReferenceLimit::for_robot(&robot);
     let decimation = model.manifest().decimation;
     let lockstep_rig = rig.present() && !args.rig.realtime;
     let mut exec = if lockstep_rig {
-        Executor::new(links, coupling, planner, decimation)
+        Executor::new(links, coupling, limit, planner, decimation)
     } else {
-        Executor::threaded(links, coupling, planner, decimation)
+        Executor::threaded(links, coupling, limit, planner, decimation)
             .context("starting the planner thread")?
     };
     let limit = args.duration.or_else(|| {
@@ -135,12 +137,13 @@ async fn drive(
     let t = exec.timing();
     let th = exec.thread_counters();
     println!(
-        "planner {}: {} updates, mean {:.3} ms, max {:.3} ms, {} failed (command held); thread: {} used, {} late (dropped), {} busy",
+        "planner {}: {} updates, mean {:.3} ms, max {:.3} ms, {} failed (command held), {} ticks slowed to the speed limit; thread: {} used, {} late (dropped), {} busy",
         exec.planner_name(),
         t.updates,
         if t.updates > 0 { 1e3 * t.total_s / t.updates as f64 } else { 0.0 },
         1e3 * t.max_s,
         t.errors,
+        t.slowed_ticks,
         th.used,
         th.late,
         th.busy
