@@ -12,10 +12,13 @@
 //!   semi-implicit Euler; locked joints are rigid;
 //! - follower vs table: penalty spheres on the links and on both finger pads (normal spring
 //!   and damper, regularised Coulomb friction), turned into joint torques by `Jᵀ·F`;
-//! - gripper vs object: each pad presses into the object's side along the closing axis with
-//!   the object's stiffness and damping (`F = k·δ + c·δ̇`), giving the gripper joint an
-//!   opening torque `F·∂p/∂θ` and the arm the pad forces; a free object is pushed by the
-//!   pads;
+//! - gripper vs object: each pad is a thin plate that presses the object's face of least
+//!   overlap (its side along the closing axis when squeezing, its top when coming down on
+//!   it) with the object's stiffness and damping (`F = k·δ + c·δ̇`, never pulling), giving
+//!   the gripper joint the torque `F·∂p/∂θ` and the arm the pad forces; a free object is
+//!   pushed by the pads, with Coulomb friction inside the cone `|F_t| ≤ μ·F` that cannot
+//!   reverse a slide, and a velocity-level cap that lets no step push it off faster than its
+//!   stored spring energy allows;
 //! - grasp: when both pads press and friction `μ·(F_A + F_B)` can carry the object's weight,
 //!   the object is attached to the gripper base (its mass and inertia merged into that link,
 //!   so gravity and inertial loads reach every joint); it slips off when `μ·(F_A + F_B)` falls
@@ -32,6 +35,7 @@ mod arm;
 mod gripper;
 pub mod ideal;
 mod object;
+mod pad_contact;
 pub mod rng;
 
 pub use object::ObjectState;
@@ -44,6 +48,7 @@ use thiserror::Error;
 use crate::task::Task;
 use arm::ArmBody;
 use gripper::GripperModel;
+use pad_contact::{pad_hit, Face};
 use rng::SeededRng;
 
 /// Which arm.
@@ -376,7 +381,6 @@ impl World {
             o.velocity = Vector3::zeros();
             o.previous_velocity = Vector3::zeros();
             o.grasped = false;
-            o.previous_penetration = [0.0; 2];
         }
         self.refresh_payload();
     }
@@ -488,49 +492,38 @@ impl World {
                 stiffness: self.table.stiffness,
             });
         }
-        // Pads on objects.
-        let closing = rot * Vector3::x();
-        let across = rot * Vector3::y();
-        let along = rot * Vector3::z();
+        // Pads on objects: spring-damper normal force on the face of least overlap
+        // (see `pad_contact`), friction inside the cone.
+        let pad_velocity = [
+            self.follower.point_velocity(base, &pad_world[0]) + pad_rate[0] * theta_dot,
+            self.follower.point_velocity(base, &pad_world[1]) + pad_rate[1] * theta_dot,
+        ];
         let mut forces = vec![Vector3::zeros(); self.objects.len()];
         for (idx, obj) in self.objects.iter_mut().enumerate() {
-            let local = pose
+            let centre = pose
                 .inverse_transform_point(&Point3::from(obj.position))
                 .coords;
-            let ex = obj.extent_along(&closing);
-            let ey = obj.extent_along(&across);
-            let ez = obj.extent_along(&along);
+            let half = Vector3::new(
+                obj.extent_along(&(rot * Vector3::x())),
+                obj.extent_along(&(rot * Vector3::y())),
+                obj.extent_along(&(rot * Vector3::z())),
+            );
+            let pad_half = (self.gripper.half_width, self.gripper.half_length);
+            let hits = [
+                pad_hit(&pads.a, 1.0, &centre, &half, pad_half),
+                pad_hit(&pads.b, -1.0, &centre, &half, pad_half),
+            ];
+            let touching = hits.iter().flatten().count() as f64;
             let mut grip = [0.0f64; 2];
-            let lateral_ok = local.y.abs() <= ey + self.gripper.half_width;
-            for k in 0..2 {
-                let pad = if k == 0 { pads.a } else { pads.b };
-                let vertical_ok = (pad.z - local.z).abs() <= ez + self.gripper.half_length;
-                let depth = if k == 0 {
-                    (pad.x < local.x).then(|| pad.x - (local.x - ex))
-                } else {
-                    (pad.x > local.x).then(|| (local.x + ex) - pad.x)
-                };
-                let depth = match depth {
-                    Some(d) if d > 0.0 && lateral_ok && vertical_ok => d,
-                    _ => {
-                        obj.previous_penetration[k] = 0.0;
-                        continue;
-                    }
-                };
-                let rate = if obj.previous_penetration[k] > 0.0 {
-                    (depth - obj.previous_penetration[k]) / h
-                } else {
-                    0.0
-                };
-                obj.previous_penetration[k] = depth;
-                let normal = (obj.stiffness * depth + obj.damping * rate).max(0.0);
-                grip[k] = normal;
-                // Force on the pad: finger A pushed toward −x, finger B toward +x.
-                let on_pad = if k == 0 {
-                    -closing * normal
-                } else {
-                    closing * normal
-                };
+            for (k, hit) in hits.iter().enumerate() {
+                let Some(hit) = hit else { continue };
+                let into_object = rot * hit.normal;
+                let sliding = obj.velocity - pad_velocity[k];
+                let force = pad_object_force(obj, hit.depth, &into_object, &sliding, touching, h);
+                if hit.face == Face::Side {
+                    grip[k] = force.normal;
+                }
+                let on_pad = -force.on_object;
                 let f = &mut self.follower;
                 f.loaded.add_wrench(
                     &f.frames,
@@ -541,12 +534,12 @@ impl World {
                     &mut f.contact,
                 );
                 f.contact[g] += on_pad.dot(&pad_rate[k]);
-                forces[idx] -= on_pad;
+                forces[idx] += force.on_object;
                 self.contacts.push(Contact {
                     kind: ContactKind::PadObject,
                     point: pad_world[k],
-                    penetration: depth,
-                    normal_force: normal,
+                    penetration: hit.depth,
+                    normal_force: force.normal,
                     stiffness: obj.stiffness,
                 });
             }
@@ -687,4 +680,49 @@ fn over_table(t: &crate::task::Table, p: &Vector3<f64>) -> bool {
 /// Two springs in series, N/m.
 fn series(a: f64, b: f64) -> f64 {
     a * b / (a + b)
+}
+
+/// What one pad does to an object: the force on the object, N, and its normal part, N.
+struct PadForce {
+    on_object: Vector3<f64>,
+    normal: f64,
+}
+
+/// The force of one pad on `obj` pressed `depth` (m) into it along the unit normal
+/// `into_object` (base frame), the object moving at `sliding` (m/s) relative to the pad,
+/// `touching` pads on it, arm step `h` (s).
+///
+/// - normal: `k·δ + c·δ̇`, never pulling (clamped at zero);
+/// - on a free object, a velocity-level cap: in one step the contact may not push the object
+///   away from the pad faster than its stored spring energy allows (`ωn·δ`, ωn = √(k/m)), so
+///   an explicit step can never give the object more kinetic energy than `½·k·δ²`;
+/// - friction on a free object: opposes the sliding, at most `μ·N` (the friction cone) and at
+///   most what stops the sliding within the step (shared among the touching pads), so it can
+///   never reverse it. A grasped object is held by the grasp, not by this friction.
+fn pad_object_force(
+    obj: &ObjectState,
+    depth: f64,
+    into_object: &Vector3<f64>,
+    sliding: &Vector3<f64>,
+    touching: f64,
+    h: f64,
+) -> PadForce {
+    let approach = -sliding.dot(into_object);
+    let mut normal = (obj.stiffness * depth + obj.damping * approach).max(0.0);
+    if obj.grasped {
+        return PadForce {
+            on_object: into_object * normal,
+            normal,
+        };
+    }
+    let rebound = (obj.stiffness / obj.mass).sqrt() * depth;
+    normal = normal.min(obj.mass * (rebound + approach).max(0.0) / h);
+    let tangential = sliding + into_object * approach;
+    let speed = tangential.norm();
+    let mut on_object = into_object * normal;
+    if speed > 0.0 {
+        let stop = obj.mass * speed / (h * touching.max(1.0));
+        on_object -= tangential * ((obj.friction * normal).min(stop) / speed);
+    }
+    PadForce { on_object, normal }
 }

@@ -35,8 +35,6 @@ pub struct ObjectState {
     pub table_force: f64,
     /// Object pose relative to the gripper base while grasped.
     pub(crate) grasp_offset: Isometry3<f64>,
-    /// Pad penetrations of the previous step (for the contact damping), m.
-    pub(crate) previous_penetration: [f64; 2],
     /// Velocity of the previous step (for the inertial load while grasped), m/s.
     pub(crate) previous_velocity: Vector3<f64>,
 }
@@ -64,7 +62,6 @@ impl ObjectState {
             grip_forces: [0.0; 2],
             table_force: 0.0,
             grasp_offset: Isometry3::identity(),
-            previous_penetration: [0.0; 2],
             previous_velocity: Vector3::zeros(),
         }
     }
