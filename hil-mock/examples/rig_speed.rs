@@ -5,7 +5,9 @@
 //!
 //! `cargo run --release -p hpm-hil-mock --example rig_speed [-- SECONDS [TASK [MODE]]]`
 //!
-//! MODE (default all) is one of `full`, `full-1` (one electrical sub-step per PWM period),
+//! MODE (default all) is one of `full`, `full-1` (one electrical sub-step per PWM period;
+//! sim-board solves driven and braked periods exactly in one step in both, so the two differ
+//! only while a power stage is off or a phase open),
 //! `ideal`, to time or profile one mode alone.
 //!
 //! Two measurements per mode:
@@ -31,9 +33,9 @@ fn thread_cpu_time() -> Option<f64> {
 /// The three ways of emulating the current loop that are measured.
 #[derive(Debug, Clone, Copy)]
 enum Mode {
-    /// Full electrical, sim-board's default sub-steps (4 per PWM period).
+    /// Full electrical, sim-board's default sub-steps (4 per PWM period when freewheeling).
     Full,
-    /// Full electrical, one electrical sub-step per PWM period.
+    /// Full electrical, one electrical sub-step per PWM period when freewheeling.
     FullOneSubstep,
     /// Ideal current loop.
     Ideal,

@@ -82,7 +82,8 @@ pub struct BoardBuild {
     /// DC bus voltage, V.
     pub bus_voltage: f32,
     /// Longest electrical integration sub-step of the emulated motors, s (`None`: sim-board's
-    /// default, 12.5 µs, four per 20 kHz PWM period).
+    /// default, 12.5 µs, four per 20 kHz PWM period). It applies only with the power stage
+    /// off or a phase open: a driven or braked period is solved exactly in one step.
     pub electrical_substep: Option<f32>,
 }
 

@@ -3,6 +3,9 @@
 
 use core::f64::consts::TAU;
 
+/// 2π as f32.
+const TAU_F32: f32 = core::f32::consts::TAU;
+
 use firmware::hardware::{
     BusVoltage, CurrentSense, CycleCounter, Encoder, EncoderError, GateDriver, PhasePwm,
 };
@@ -369,8 +372,10 @@ impl SimMotor {
     fn electrical_angle_at(&self, joint_angle: f64) -> f32 {
         let theta = self.params.pole_pairs as f64 * self.rotor_angle_at(joint_angle)
             + self.params.encoder_offset as f64;
-        let wrapped = theta - TAU * rounding::floor(theta / TAU);
-        wrapped as f32
+        // Turns by a multiply (no division on the per-period path); at a whole turn its
+        // rounding can leave the result a hair below 0, which the clamp removes.
+        let wrapped = theta - TAU * rounding::floor(theta * (1.0 / TAU));
+        (wrapped as f32).clamp(0.0, TAU_F32)
     }
 
     /// Recomputes the sub-step constants when `dt` changes.
@@ -392,7 +397,10 @@ impl SimMotor {
     /// Latches the duties and integrates the windings over `dt` with the rotor moving at the
     /// current velocity; returns the mean motor torque at the joint, N·m.
     fn advance_electrical(&mut self, dt: f32) -> f64 {
-        self.duties = self.pending_duties;
+        // The duties are used from this copy, not read back from `self.duties`: reading 12
+        // bytes just stored in two parts stalls store forwarding.
+        let duties = self.pending_duties;
+        self.duties = duties;
         self.discretise(dt);
         let plant = self.plan.active_at(self.time);
         let bus = (self.bus_nominal + plant.bus_offset).max(0.0);
@@ -405,7 +413,7 @@ impl SimMotor {
             // the whole period (no diode can change state), so the period is solved exactly
             // in one step (crate::period).
             let terminal = match self.stage {
-                StageState::Drive => self.duties.map(|d| d * bus),
+                StageState::Drive => duties.map(|d| d * bus),
                 _ => [0.0; 3],
             };
             let v = clarke(terminal);
