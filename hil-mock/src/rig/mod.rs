@@ -86,10 +86,10 @@ pub struct RigOptions {
     pub ideal_current_loop: bool,
     /// Current-loop rate of the emulated boards, Hz (a multiple of the servo rate).
     pub current_loop_hz: u32,
-    /// Longest electrical integration sub-step of the emulated motors, s; `None` keeps
-    /// sim-board's default (12.5 µs: four exact sub-steps per 20 kHz PWM period). One
-    /// sub-step per period (`Some(50e-6)`) is about twice as fast and, at teleoperation
-    /// speeds (electrical angle < 0.1 rad per period), differs by well under 1 %.
+    /// Longest electrical integration sub-step of the emulated motors, s, used only while a
+    /// power stage freewheels or a phase is open (a period with every phase driven or braked
+    /// is solved exactly in one step); `None` keeps sim-board's default (12.5 µs: four
+    /// sub-steps per 20 kHz PWM period).
     pub electrical_substep: Option<f32>,
     /// Hold both arms at the start pose until every board is armed (see the module docs).
     pub hold_until_armed: bool,
