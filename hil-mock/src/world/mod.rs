@@ -695,7 +695,8 @@ struct PadForce {
 /// - normal: `k·δ + c·δ̇`, never pulling (clamped at zero);
 /// - on a free object, a velocity-level cap: in one step the contact may not push the object
 ///   away from the pad faster than its stored spring energy allows (`ωn·δ`, ωn = √(k/m)), so
-///   an explicit step can never give the object more kinetic energy than `½·k·δ²`;
+///   an explicit step can never give the object more kinetic energy than `½·k·δ²` (not when
+///   the push goes down into the table the object stands on: the table takes it);
 /// - friction on a free object: opposes the sliding, at most `μ·N` (the friction cone) and at
 ///   most what stops the sliding within the step (shared among the touching pads), so it can
 ///   never reverse it. A grasped object is held by the grasp, not by this friction.
@@ -715,8 +716,13 @@ fn pad_object_force(
             normal,
         };
     }
-    let rebound = (obj.stiffness / obj.mass).sqrt() * depth;
-    normal = normal.min(obj.mass * (rebound + approach).max(0.0) / h);
+    // Pressed down onto the table it rests on, the object cannot be pushed off that way: the
+    // table carries the push, and the cap (which takes the object as free) does not apply.
+    let supported = into_object.z < -0.5 && obj.table_force > 0.0;
+    if !supported {
+        let rebound = (obj.stiffness / obj.mass).sqrt() * depth;
+        normal = normal.min(obj.mass * (rebound + approach).max(0.0) / h);
+    }
     let tangential = sliding + into_object * approach;
     let speed = tangential.norm();
     let mut on_object = into_object * normal;
