@@ -6,11 +6,14 @@ use crate::kernels::Isa;
 use std::hint::black_box;
 use std::time::Instant;
 
+/// Timed runs of each peak loop; the best is kept (the other core may be busy).
+const PEAK_RUNS: usize = 7;
+
 /// Peak single-core f32 fused multiply-adds per second with the best instruction set.
 pub fn peak_fma_per_second() -> f64 {
     const ITERS: usize = 2_000_000;
     let mut best = 0.0f64;
-    for _ in 0..3 {
+    for _ in 0..PEAK_RUNS {
         let t = Instant::now();
         let lanes_x_acc = fma_loop(ITERS);
         let s = t.elapsed().as_secs_f64();
@@ -68,7 +71,7 @@ fn fma_loop_generic<const A: usize, const L: usize>(
 pub fn peak_int_mac_per_second() -> f64 {
     const ITERS: usize = 1_000_000;
     let mut best = 0.0f64;
-    for _ in 0..3 {
+    for _ in 0..PEAK_RUNS {
         let t = Instant::now();
         let macs = int_mac_loop(ITERS);
         let s = t.elapsed().as_secs_f64();

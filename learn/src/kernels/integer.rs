@@ -12,7 +12,7 @@
 //! 16 wide, zero-padded) and, within a panel, input pair `k` stores
 //! `[w(2k,c), w(2k+1,c)]` for every column `c` of the panel — exactly the operand layout of
 //! `vpmaddwd` against a broadcast pair `(x_2k, x_2k+1)`. A single row streams the panel once in
-//! memory order; a batch reuses each widened weight vector for 6 rows.
+//! memory order; a batch reuses each widened weight vector for 5 rows.
 //!
 //! The portable fallback computes the same integers (integer sums are exact in any order) and
 //! the same f32 quantisation and rescale operations, so both paths give bit-identical outputs.
@@ -25,8 +25,10 @@ use super::isa::Isa;
 const PANEL: usize = 16;
 /// Width of the narrow last panel, elements.
 const NARROW: usize = 8;
-/// Rows of a batch that share each loaded weight vector.
-const ROW_BLOCK: usize = 6;
+/// Rows of a batch that share each loaded weight vector: 5 rows × 2 registers of accumulators,
+/// plus 2 weight vectors, the broadcast codes and `vpmaddwd`'s separate result register, fit
+/// the 16 AVX2 registers without spilling (6 rows spill).
+const ROW_BLOCK: usize = 5;
 /// How far ahead of the weights being read a single row prefetches, bytes.
 const PREFETCH_BYTES: usize = 1024;
 
@@ -148,63 +150,64 @@ impl PairPacked {
         scratch.fit(batch, pairs);
         let codes = &mut scratch.codes[..batch * pairs];
         let scales = &mut scratch.scales[..batch];
-        for ((row, dst), s) in x[..batch * n_in]
-            .chunks_exact(n_in)
-            .zip(codes.chunks_exact_mut(pairs))
-            .zip(scales.iter_mut())
-        {
-            *s = quantise_row(isa, row, self.limit, dst);
-        }
-        let codes = &scratch.codes[..batch * pairs];
-        let scales = &scratch.scales[..batch];
+        let x = &x[..batch * n_in];
         let y = &mut y[..batch * self.outputs];
+        // Row blocks outer: a block's codes and (for the L-to-F sizes) the whole weight matrix
+        // stay in L1 while its panels pass; each block is quantised just before use.
+        let mut row = 0;
+        while row < batch {
+            let rows = match batch - row {
+                left if left >= ROW_BLOCK => ROW_BLOCK,
+                left if left >= 2 => 2,
+                _ => 1,
+            };
+            let block_codes = &mut codes[row * pairs..(row + rows) * pairs];
+            for ((xr, dst), s) in x[row * n_in..(row + rows) * n_in]
+                .chunks_exact(n_in)
+                .zip(block_codes.chunks_exact_mut(pairs))
+                .zip(scales[row..row + rows].iter_mut())
+            {
+                *s = quantise_row(isa, xr, self.limit, dst);
+            }
+            let (block_codes, sx) = (&block_codes[..], &scales[row..row + rows]);
+            let out = &mut y[row * self.outputs..(row + rows) * self.outputs];
+            match rows {
+                ROW_BLOCK => self.row_block::<ROW_BLOCK>(isa, block_codes, sx, bias, out),
+                2 => self.row_block::<2>(isa, block_codes, sx, bias, out),
+                _ => self.row_block::<1>(isa, block_codes, sx, bias, out),
+            }
+            row += rows;
+        }
+    }
+
+    /// `R` rows (quantised `codes`, scales `sx`) through every panel into `y` (`R` rows).
+    #[inline(always)]
+    fn row_block<const R: usize>(
+        &self,
+        isa: Isa,
+        codes: &[i32],
+        sx: &[f32],
+        bias: &[f32],
+        y: &mut [f32],
+    ) {
+        let pairs = self.pairs;
         let mut col = 0;
         while col < self.padded {
             let width = PANEL.min(self.padded - col);
             let panel = &self.q[col * 2 * pairs..(col + width) * 2 * pairs];
             let cols = Cols {
+                stride: self.outputs,
                 start: col,
                 valid: width.min(self.outputs - col),
                 bias: &bias[col..col + width],
                 scale: &self.scale[col..col + width],
             };
             if width == PANEL {
-                self.panel_rows::<2, PANEL>(isa, panel, &cols, codes, scales, batch, y);
+                block::<R, 2, PANEL>(isa, pairs, panel, codes, &cols, sx, y);
             } else {
-                self.panel_rows::<1, NARROW>(isa, panel, &cols, codes, scales, batch, y);
+                block::<R, 1, NARROW>(isa, pairs, panel, codes, &cols, sx, y);
             }
             col += width;
-        }
-    }
-
-    /// One panel (`H` registers of 8 outputs, `W = 8·H` columns) for every row.
-    #[allow(clippy::too_many_arguments)]
-    #[inline(always)]
-    fn panel_rows<const H: usize, const W: usize>(
-        &self,
-        isa: Isa,
-        panel: &[i8],
-        cols: &Cols<'_>,
-        codes: &[i32],
-        scales: &[f32],
-        batch: usize,
-        y: &mut [f32],
-    ) {
-        let (pairs, n_out) = (self.pairs, self.outputs);
-        let mut row = 0;
-        while row + ROW_BLOCK <= batch {
-            let acc = block::<ROW_BLOCK, H, W>(isa, pairs, panel, &codes[row * pairs..]);
-            store(&acc, cols, &scales[row..], &mut y[row * n_out..], n_out);
-            row += ROW_BLOCK;
-        }
-        while row + 2 <= batch {
-            let acc = block::<2, H, W>(isa, pairs, panel, &codes[row * pairs..]);
-            store(&acc, cols, &scales[row..], &mut y[row * n_out..], n_out);
-            row += 2;
-        }
-        if row < batch {
-            let acc = block::<1, H, W>(isa, pairs, panel, &codes[row * pairs..]);
-            store(&acc, cols, &scales[row..], &mut y[row * n_out..], n_out);
         }
     }
 }
@@ -218,6 +221,8 @@ fn pair_index(pairs: usize, padded: usize, row: usize, col: usize) -> usize {
 
 /// The output columns one panel covers.
 struct Cols<'a> {
+    /// Row stride of the output (the layer's output count).
+    stride: usize,
     start: usize,
     valid: usize,
     bias: &'a [f32],
@@ -299,19 +304,28 @@ fn codes_portable(x: &[f32], inv: f32, limit: i32, dst: &mut [i32]) {
     codes_tail(x, 0, inv, limit, dst);
 }
 
-/// `R` rows × `W` columns of integer sums over every input pair.
+/// `R` rows × `W` columns: integer sums over every input pair, rescaled into `y` (rows
+/// `cols.stride` apart).
 #[inline(always)]
 fn block<const R: usize, const H: usize, const W: usize>(
     isa: Isa,
     pairs: usize,
     panel: &[i8],
     codes: &[i32],
-) -> [[i32; W]; R] {
+    cols: &Cols<'_>,
+    scales: &[f32],
+    y: &mut [f32],
+) {
     match isa {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as in `quantise_row`.
-        Isa::Avx2Fma | Isa::Avx512 => unsafe { avx2::block::<R, H, W>(pairs, panel, codes) },
-        _ => block_portable::<R, W>(pairs, panel, codes),
+        Isa::Avx2Fma | Isa::Avx512 => unsafe {
+            avx2::block::<R, H, W>(pairs, panel, codes, cols, scales, y)
+        },
+        _ => {
+            let acc = block_portable::<R, W>(pairs, panel, codes);
+            store(&acc, cols, scales, y);
+        }
     }
 }
 
@@ -335,13 +349,8 @@ fn block_portable<const R: usize, const W: usize>(
 /// Writes `bias + (s_x·s_w)·acc` for the panel's valid columns of each row (same f32 operations
 /// for every instruction set).
 #[inline(always)]
-fn store<const W: usize>(
-    acc: &[[i32; W]],
-    cols: &Cols<'_>,
-    scales: &[f32],
-    y: &mut [f32],
-    n_out: usize,
-) {
+fn store<const W: usize>(acc: &[[i32; W]], cols: &Cols<'_>, scales: &[f32], y: &mut [f32]) {
+    let n_out = cols.stride;
     for (r, (a, &sx)) in acc.iter().zip(scales).enumerate() {
         let out = &mut y[r * n_out + cols.start..r * n_out + cols.start + cols.valid];
         for (c, o) in out.iter_mut().enumerate() {
@@ -353,7 +362,7 @@ fn store<const W: usize>(
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     //! The AVX2 bodies of the quantisation and the integer block.
-    use super::{codes_tail, PREFETCH_BYTES};
+    use super::{codes_tail, store, Cols, PREFETCH_BYTES};
     use std::arch::x86_64::*;
 
     /// `(max |x_i|, every x_i finite)`: `x·0` is NaN exactly for the non-finite values.
@@ -413,41 +422,67 @@ mod avx2 {
     }
 
     /// `R` rows × `W = 8·H` columns: each input pair's weights are loaded and sign-extended
-    /// once, then `vpmaddwd` against each row's broadcast code pair.
+    /// once, then `vpmaddwd` against each row's broadcast code pair; the sums are rescaled
+    /// with the same f32 operations as `super::store` (convert, multiply by `s_x·s_w`, add the
+    /// bias), eight outputs at a time when the panel is full.
     #[target_feature(enable = "avx2")]
     pub(super) unsafe fn block<const R: usize, const H: usize, const W: usize>(
         pairs: usize,
         panel: &[i8],
         codes: &[i32],
-    ) -> [[i32; W]; R] {
-        let rows: [&[i32]; R] = std::array::from_fn(|r| &codes[r * pairs..(r + 1) * pairs]);
+        cols: &Cols<'_>,
+        scales: &[f32],
+        y: &mut [f32],
+    ) {
+        let n_out = cols.stride;
+        // The loop below reads `panel[k·2W .. (k+1)·2W]` and `codes[r·pairs + k]` for
+        // `k < pairs`, `r < R` without bounds checks (they cost as much as the multiplies).
+        assert!(panel.len() >= pairs * 2 * W && codes.len() >= R * pairs);
         let mut acc = [[_mm256_setzero_si256(); H]; R];
-        let base = panel.as_ptr();
-        for (k, wp) in panel.chunks_exact(2 * W).enumerate().take(pairs) {
+        let (base, xs) = (panel.as_ptr(), codes.as_ptr());
+        for k in 0..pairs {
+            let wp = base.wrapping_add(k * 2 * W);
             if R == 1 {
                 // A single row is a stream from memory: ask for the lines ahead.
-                let ahead = base.wrapping_add(k * 2 * W + PREFETCH_BYTES);
-                _mm_prefetch::<_MM_HINT_T0>(ahead.cast());
+                _mm_prefetch::<_MM_HINT_T0>(wp.wrapping_add(PREFETCH_BYTES).cast());
             }
-            // SAFETY: `wp` holds 2·W = 16·H bytes.
+            // SAFETY: `k < pairs`, so the 2·W = 16·H bytes at `wp` are inside `panel`.
             let wv: [__m256i; H] = std::array::from_fn(|h| unsafe {
-                _mm256_cvtepi8_epi16(_mm_loadu_si128(wp.as_ptr().add(16 * h).cast()))
+                _mm256_cvtepi8_epi16(_mm_loadu_si128(wp.add(16 * h).cast()))
             });
-            for (a, row) in acc.iter_mut().zip(rows) {
-                let xv = _mm256_set1_epi32(row[k]);
+            for (r, a) in acc.iter_mut().enumerate() {
+                // SAFETY: `r·pairs + k < R·pairs ≤ codes.len()`.
+                let xv = _mm256_set1_epi32(unsafe { *xs.add(r * pairs + k) });
                 for (a, w) in a.iter_mut().zip(wv) {
                     *a = _mm256_add_epi32(*a, _mm256_madd_epi16(w, xv));
                 }
             }
         }
-        let mut out = [[0i32; W]; R];
-        for (o, a) in out.iter_mut().zip(acc) {
+        if cols.valid == W {
+            for (r, (a, &sx)) in acc.iter().zip(scales).enumerate() {
+                let sxv = _mm256_set1_ps(sx);
+                let out = &mut y[r * n_out + cols.start..r * n_out + cols.start + W];
+                for (h, v) in a.iter().enumerate() {
+                    // SAFETY: `out`, `cols.scale` and `cols.bias` hold W = 8·H values; chunk
+                    // h is 8 of them.
+                    unsafe {
+                        let m = _mm256_mul_ps(sxv, _mm256_loadu_ps(cols.scale.as_ptr().add(8 * h)));
+                        let b = _mm256_loadu_ps(cols.bias.as_ptr().add(8 * h));
+                        let o = _mm256_add_ps(_mm256_mul_ps(_mm256_cvtepi32_ps(*v), m), b);
+                        _mm256_storeu_ps(out.as_mut_ptr().add(8 * h), o);
+                    }
+                }
+            }
+            return;
+        }
+        let mut sums = [[0i32; W]; R];
+        for (o, a) in sums.iter_mut().zip(acc) {
             for (h, v) in a.into_iter().enumerate() {
                 // SAFETY: `o` holds W = 8·H i32; chunk h is 8 of them.
                 unsafe { _mm256_storeu_si256(o.as_mut_ptr().add(8 * h).cast(), v) };
             }
         }
-        out
+        store(&sums, cols, scales, y);
     }
 }
 
