@@ -1,7 +1,7 @@
 //! Disturbance observer (DOB) and reaction-force observer (RFOB) for one joint.
 //!
 //! Plant model (acceleration dimension): `Jn·θ̈ = τref − τcomp − τd'`, where `τref` is the
-//! torque the motor applies, `τcomp` the host's whole-arm compensation torque (gravity,
+//! torque the motor applies (from the measured q current, [`crate::servo`]), `τcomp` the host's whole-arm compensation torque (gravity,
 //! Coriolis) streamed with every command, and `τd'` everything else (friction, load, model
 //! error, the environment's reaction). Because `τcomp` is a known input of the model, the DOB
 //! observes only `τd'`:

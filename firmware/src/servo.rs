@@ -82,7 +82,10 @@ pub struct JointServo {
     state: SideState,
     residual: f32,
     current_q: f32,
-    model_input: f32,
+    /// Compensation torque of the last output, N·m (the DOB's model knows it).
+    compensation: f32,
+    /// Whether the last output drove the power stage.
+    drove: bool,
     hold_target: f32,
     position_valid: bool,
 }
@@ -98,7 +101,8 @@ impl JointServo {
             state: SideState::default(),
             residual: 0.0,
             current_q: 0.0,
-            model_input: 0.0,
+            compensation: 0.0,
+            drove: false,
             hold_target: 0.0,
             position_valid: false,
         }
@@ -134,9 +138,23 @@ impl JointServo {
             return;
         }
         let omega = self.velocity.step(theta, g.velocity_cutoff, dt);
+        // The DOB's model input: the torque the motor applied over the last period, from
+        // the measured q current — a voltage-saturated drive delivers less than its
+        // reference, and that shortfall is not an outside force — minus the compensation
+        // the model already knows about.
+        let applied = if self.drove {
+            self.units.iq_to_torque(fb.iq)
+        } else {
+            0.0
+        };
+        let mut model_input = applied - self.compensation;
+        if !model_input.is_finite() {
+            model_input = 0.0;
+            self.dob.reset();
+        }
         self.residual = self
             .dob
-            .step(self.model_input, omega, d.inertia, g.observer_cutoff, dt);
+            .step(model_input, omega, d.inertia, g.observer_cutoff, dt);
         let friction = Friction {
             viscous: d.viscous,
             coulomb: d.coulomb,
@@ -198,7 +216,7 @@ impl JointServo {
     }
 
     /// The torque and current reference for `law` with compensation torque `compensation`
-    /// (N·m). Also remembers what the DOB must see next tick.
+    /// (N·m). Also remembers what the DOB must know next tick.
     pub fn output(&mut self, law: Law, compensation: f32) -> JointOutput {
         let jn = self.config.dynamics.inertia;
         let gains = &self.config.gains;
@@ -237,15 +255,14 @@ impl JointServo {
         out.torque = torque;
         out.torque_clipped = clipped;
         out.iq_ref = self.units.torque_to_iq(torque);
-        // The DOB's model input for the coming period: what the motor applies, minus the
-        // compensation the model already knows about.
-        let applied = if out.drive { torque } else { 0.0 };
-        self.model_input = applied - compensation;
-        if !self.model_input.is_finite() {
+        self.drove = out.drive;
+        self.compensation = if compensation.is_finite() {
+            compensation
+        } else {
             // A non-finite value faults the board; keep the observer usable after Stop.
-            self.model_input = 0.0;
             self.dob.reset();
-        }
+            0.0
+        };
         if !out.drive {
             out.iq_ref = 0.0;
         }

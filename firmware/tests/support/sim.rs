@@ -12,11 +12,11 @@ pub const TS: f32 = 1.0 / CURRENT_HZ as f32;
 /// Current-loop bandwidth, rad/s (1 kHz).
 pub const CURRENT_BANDWIDTH: f32 = 6283.0;
 
-/// The firmware configuration of CRANE-X7 joint `index` on sim-board's default motor
-/// (100:1, 1.05 N·m/A at the joint, 24 V), with the given Coulomb friction model.
-pub fn sim_joint_config(index: usize, coulomb: f32) -> JointConfig {
-    let mut c = crane_joint(index, coulomb);
-    c.motor = SimMotorParams::default().motor_config(CURRENT_BANDWIDTH);
+/// The firmware configuration of CRANE-X7 joint `index` (gains, limits) for the motor of
+/// `params` (its torque constant, gear, inductance), with its Coulomb friction model.
+pub fn sim_joint_config(index: usize, params: &SimMotorParams) -> JointConfig {
+    let mut c = crane_joint(index, params.coulomb);
+    c.motor = params.motor_config(CURRENT_BANDWIDTH);
     c.limits.current_max = 15.0;
     c
 }
@@ -51,6 +51,19 @@ impl SimRig {
             static_friction: 1.5 * coulomb,
             ..SimMotorParams::default()
         };
+        let config = sim_joint_config(index, &params);
+        Self::with_motor(params, config, gravity, theta0, seed)
+    }
+
+    /// As [`SimRig::new`] with the motor and load given whole, and the board configured
+    /// with `config` (see [`sim_joint_config`]).
+    pub fn with_motor(
+        params: SimMotorParams,
+        config: JointConfig,
+        gravity: f32,
+        theta0: f64,
+        seed: u64,
+    ) -> Self {
         let mut sim = SimMotor::new(params, seed).expect("valid SimMotor parameters");
         sim.set_gravity(Gravity::Pendulum {
             torque: f64::from(gravity),
@@ -62,10 +75,7 @@ impl SimRig {
         id.current_loop_hz = CURRENT_HZ;
         let mut board = Board::new(id, [hardware]);
         let mut host = Host::new(1);
-        host.open(
-            board.controller_mut(),
-            &board_config(&[sim_joint_config(index, coulomb)]),
-        );
+        host.open(board.controller_mut(), &board_config(&[config]));
         Self {
             board,
             host,
