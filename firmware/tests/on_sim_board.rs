@@ -5,15 +5,8 @@
 mod support;
 
 use protocol::{ArmMode, JointCommand, Mode};
-use support::sim::SimRig;
+use support::sim::{at, SimRig};
 use support::{step_figures, CRANE_X7, DT};
-
-fn at(position: f32) -> JointCommand {
-    JointCommand {
-        position,
-        ..JointCommand::default()
-    }
-}
 
 #[test]
 fn position_step_on_sim_board() {

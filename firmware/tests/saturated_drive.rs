@@ -8,9 +8,9 @@
 
 mod support;
 
-use protocol::{ArmMode, JointCommand, LimitFlags, Mode};
+use protocol::{ArmMode, LimitFlags, Mode};
 use sim_board::SimMotorParams;
-use support::sim::{sim_joint_config, SimRig};
+use support::sim::{at, sim_joint_config, SimRig};
 use support::{step_figures, CRANE_X7, DT};
 
 /// CRANE-X7 gripper gains (index 7).
@@ -19,13 +19,6 @@ const GRIPPER: usize = 7;
 const STEP: f32 = 1.2;
 /// Largest overshoot allowed, share of the step.
 const OVERSHOOT_MAX: f32 = 0.10;
-
-fn at(position: f32) -> JointCommand {
-    JointCommand {
-        position,
-        ..JointCommand::default()
-    }
-}
 
 #[test]
 fn a_step_at_the_voltage_limit_does_not_wind_up_the_observer() {

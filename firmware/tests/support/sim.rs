@@ -21,6 +21,14 @@ pub fn sim_joint_config(index: usize, params: &SimMotorParams) -> JointConfig {
     c
 }
 
+/// A leader command at `position`, rad (no velocity or force).
+pub fn at(position: f32) -> JointCommand {
+    JointCommand {
+        position,
+        ..JointCommand::default()
+    }
+}
+
 /// One board of one joint on a `SimMotor`, and the host talking to it.
 pub struct SimRig {
     /// The board under test.
