@@ -14,6 +14,12 @@
 //! `vpmaddwd` against a broadcast pair `(x_2k, x_2k+1)`. A single row streams the panel once in
 //! memory order; a batch reuses each widened weight vector for 5 rows.
 //!
+//! Speed: `vpmaddwd` does 16 multiply-adds per instruction and needs no int8→f32 conversion
+//! per weight, which is what limited the f32-compute int8 path on single rows (the primitive
+//! bank). Its peak rate is the CPU's: on the AVX2 machine measured here (Zen-1-class, one
+//! integer-multiply pipe) it equals the f32 FMA peak, so a compute-bound batch (the L-to-F MLP)
+//! runs as fast as in f32, not faster; CPUs with two integer-multiply pipes or VNNI would gain.
+//!
 //! The portable fallback computes the same integers (integer sums are exact in any order) and
 //! the same f32 quantisation and rescale operations, so both paths give bit-identical outputs.
 //!
