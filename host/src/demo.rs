@@ -168,6 +168,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
                 seed: args.seed.wrapping_mul(1_000_003).wrapping_add(7),
                 ideal_current_loop: args.ideal_current_loop,
                 record: Some(out.join("eval").join(task).join(planner)),
+                sampling: learn::planner::SamplingConfig::default(),
             };
             let json = out.join("eval").join(format!("{task}-{planner}.json"));
             let (report, trace) = eval(&job, Some(json)).await?;

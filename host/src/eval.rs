@@ -91,6 +91,8 @@ pub struct EvalReport {
     pub seed: u64,
     /// The rig's settings.
     pub rig: String,
+    /// The sampling and playback planners' settings (noise, samples, weighting, precisions).
+    pub sampling: SamplingConfig,
     /// Successful trials.
     pub successes: usize,
     /// Trials run.
@@ -259,6 +261,7 @@ pub async fn evaluate(
             model: model.dir().display().to_string(),
             seed: config.seed,
             rig: rig_text,
+            sampling: config.sampling.clone(),
             successes,
             trials: n,
             rate: if n > 0 {

@@ -192,6 +192,8 @@ enum Cmd {
         /// Also record every trial into this dataset folder (plot them with `hpm plot`).
         #[arg(long)]
         record: Option<PathBuf>,
+        #[command(flatten)]
+        precision: run_model::PrecisionArgs,
     },
     /// The paper's experiment end to end on the emulated rig: record the demonstrations,
     /// train every model, evaluate the four planners on the two validation tasks, report.
@@ -309,6 +311,7 @@ fn main() -> Result<()> {
                 ideal_current_loop,
                 out,
                 record,
+                precision,
             } => {
                 let variant = (variant != "none").then_some(variant);
                 let job = EvalJob {
@@ -321,6 +324,7 @@ fn main() -> Result<()> {
                     seed,
                     ideal_current_loop,
                     record,
+                    sampling: precision.sampling(),
                 };
                 eval(&job, out).await.map(|_| ())
             }
@@ -1063,6 +1067,7 @@ struct EvalJob {
     seed: u64,
     ideal_current_loop: bool,
     record: Option<PathBuf>,
+    sampling: learn::planner::SamplingConfig,
 }
 
 #[cfg(feature = "rig")]
@@ -1092,7 +1097,7 @@ async fn eval(
         task,
         variant: job.variant.clone(),
         planner,
-        sampling: learn::planner::SamplingConfig::default(),
+        sampling: job.sampling.clone(),
         trials: job.trials,
         seed: job.seed,
         ideal_current_loop: job.ideal_current_loop,

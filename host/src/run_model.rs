@@ -16,7 +16,9 @@ use host::execute::Executor;
 use host::reference_limit::ReferenceLimit;
 use host::state::ArmLayout;
 use host::task::TaskInfo;
+use learn::kernels::Precision;
 use learn::model::{Expectation, Model, PlannerKind};
+use learn::planner::SamplingConfig;
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
@@ -44,6 +46,31 @@ pub struct RunArgs {
     /// hardware default: until Ctrl-C).
     #[arg(long)]
     duration: Option<f64>,
+    #[command(flatten)]
+    precision: PrecisionArgs,
+}
+
+/// Weight precisions of the sampling and playback planners (`hpm run`, `hpm eval`).
+#[derive(Args, Debug, Clone, Copy)]
+pub struct PrecisionArgs {
+    /// Precision of the primitive bank's weights: f32 (default, equal to training), bf16,
+    /// int8 (f32 compute) or int8-int16 (integer compute).
+    #[arg(long, default_value = "f32")]
+    pub primitive_precision: Precision,
+    /// Precision of the L-to-F network's weights (same choices).
+    #[arg(long, default_value = "f32")]
+    pub l_to_f_precision: Precision,
+}
+
+impl PrecisionArgs {
+    /// The sampling planners' settings with these precisions.
+    pub fn sampling(&self) -> SamplingConfig {
+        SamplingConfig {
+            primitive_precision: self.primitive_precision,
+            l_to_f_precision: self.l_to_f_precision,
+            ..SamplingConfig::default()
+        }
+    }
 }
 
 /// Runs `hpm run`.
@@ -80,7 +107,7 @@ async fn drive(
         links.shutdown().await;
         return Err(e).context("connecting to the boards");
     }
-    let planner = match model.planner(kind, &learn::planner::SamplingConfig::default(), None) {
+    let planner = match model.planner(kind, &args.precision.sampling(), None) {
         Ok(p) => p,
         Err(e) => {
             links.shutdown().await;

@@ -41,6 +41,25 @@ pub enum Precision {
     Int8Int16,
 }
 
+impl std::str::FromStr for Precision {
+    type Err = LearnError;
+
+    /// Parses the names the config files use: `f32`, `bf16`, `int8`, `int8-int16`.
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "f32" => Ok(Precision::F32),
+            "bf16" => Ok(Precision::Bf16),
+            "int8" => Ok(Precision::Int8),
+            "int8-int16" => Ok(Precision::Int8Int16),
+            _ => Err(LearnError::Config {
+                field: "precision",
+                value: s.to_string(),
+                reason: "expected f32, bf16, int8 or int8-int16",
+            }),
+        }
+    }
+}
+
 /// Width of a column panel (outputs computed together), elements.
 const PANEL: usize = 16;
 /// Width of the narrow last panel, elements (outputs are padded to a multiple of this).
