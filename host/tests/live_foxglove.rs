@@ -452,6 +452,21 @@ async fn the_safe_start_is_visible_in_the_live_view() {
     ws.send(Message::Text(subscribe.to_string().into()))
         .await
         .expect("subscribe sent");
+    // The server takes the subscription in its own time, and the safe start's first (align)
+    // cycles take a millisecond: wait until a status sent now reaches the client.
+    let mut subscribed = false;
+    for _ in 0..100 {
+        live.send_status(&pair, 0.0);
+        if let Ok(Some(Ok(Message::Binary(_)))) =
+            timeout(Duration::from_millis(50), ws.next()).await
+        {
+            subscribed = true;
+            break;
+        }
+    }
+    assert!(subscribed, "the status subscription never delivered");
+    // Statuses sent while waiting that arrive late are not part of the safe start.
+    while let Ok(Some(Ok(_))) = timeout(Duration::from_millis(100), ws.next()).await {}
     let reader = tokio::spawn(async move {
         let mut got = Vec::new();
         while let Ok(Some(Ok(msg))) = timeout(Duration::from_secs(20), ws.next()).await {
