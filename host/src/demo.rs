@@ -48,7 +48,8 @@ pub struct DemoArgs {
     /// Demonstrations recorded per primitive task.
     #[arg(long, default_value_t = 1)]
     primitive_demos: usize,
-    /// Demonstrations recorded per validation task (default 3; 1 with --smoke).
+    /// Demonstrations recorded per validation task (default 8; 1 with --smoke). With 3 the
+    /// quick preset succeeded in no cell (session-4 note), with 8 in some.
     #[arg(long)]
     target_demos: Option<usize>,
     /// Seed of everything (recording, training, trials).
@@ -66,7 +67,7 @@ pub struct DemoArgs {
 pub async fn run(args: DemoArgs) -> Result<()> {
     let started = Instant::now();
     let trials = args.trials.unwrap_or(if args.smoke { 2 } else { 20 });
-    let target_demos = args.target_demos.unwrap_or(if args.smoke { 1 } else { 3 });
+    let target_demos = args.target_demos.unwrap_or(if args.smoke { 1 } else { 8 });
     let mut args = args;
     args.ideal_current_loop |= args.smoke;
     let out = args.out.clone();
