@@ -116,6 +116,21 @@ pub struct Table {
     pub damping: f64,
     /// Coulomb friction coefficient against objects and the arm.
     pub friction: f64,
+    /// Depth of the floor below the top, m: an object that leaves the table lands there and
+    /// stays (default 0.7).
+    #[serde(default = "default_floor_depth")]
+    pub floor_depth: f64,
+}
+
+fn default_floor_depth() -> f64 {
+    0.7
+}
+
+impl Table {
+    /// Height of the floor above the arm base, m.
+    pub fn floor_height(&self) -> f64 {
+        self.height - self.floor_depth
+    }
 }
 
 /// An object's shape; objects stand upright and turn only about z.
@@ -441,6 +456,7 @@ impl Task {
         self.positive("table.stiffness", t.stiffness, 1e7)?;
         self.within("table.damping", t.damping, 0.0, 1e5)?;
         self.within("table.friction", t.friction, 0.0, 5.0)?;
+        self.positive("table.floor_depth", t.floor_depth, 10.0)?;
         if self.objects.is_empty() {
             return Err(self.fail("objects", "[]", "needs at least one object"));
         }

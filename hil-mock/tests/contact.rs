@@ -247,3 +247,39 @@ fn a_dropped_object_comes_to_rest_on_the_table() {
     assert!((o.position - start).xy().norm() <= 5e-4);
     assert!((o.table_force - weight).abs() < 0.01 * weight);
 }
+
+#[test]
+fn an_object_off_the_table_lands_on_the_floor_and_stays() {
+    let (robot, task) = setup();
+    let mut world = World::new(&robot, &task, 1).expect("world");
+    let q = world.positions(Arm::Follower).to_vec();
+    let table = *world.table();
+    // Beside the table's far edge, 5 cm above the top.
+    let beside = Vector3::new(
+        table.center[0] + table.size[0] / 2.0 + 0.2,
+        table.center[1],
+        table.height + 0.05,
+    );
+    world.place_object(0, beside);
+    let half_height = beside.z - world.objects()[0].bottom();
+    for _ in 0..1500 {
+        let f = hold(&robot, &world, &q);
+        world.step(DT, &[], &f);
+    }
+    let o = &world.objects()[0];
+    let floor = table.floor_height();
+    println!(
+        "object off the table after 1.5 s: bottom at {:.4} m (floor {floor} m), speed {:.2e} m/s, \
+         moved {:.2e} m sideways",
+        o.bottom(),
+        o.velocity.norm(),
+        (o.position - beside).xy().norm()
+    );
+    assert!((o.bottom() - floor).abs() < 1e-9, "bottom {}", o.bottom());
+    assert!((o.position.z - (floor + half_height)).abs() < 1e-9);
+    assert_eq!(o.velocity, Vector3::zeros());
+    assert!(
+        (o.position - beside).xy().norm() < 1e-9,
+        "it fell straight down"
+    );
+}

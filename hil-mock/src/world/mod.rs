@@ -617,8 +617,8 @@ impl World {
             .set_payload(self.gripper.base, payload.as_ref());
     }
 
-    /// Moves free objects under gravity, pad forces and the table; grasped ones with the
-    /// gripper.
+    /// Moves free objects under gravity, pad forces, the table and the floor; grasped ones
+    /// with the gripper.
     fn update_objects(&mut self, h: f64, pad_forces: &[Vector3<f64>]) {
         let base = self.gripper.base;
         let pose = self.follower.frames.link[base];
@@ -657,6 +657,12 @@ impl World {
                 }
                 obj.velocity = v;
                 obj.position += v * hs;
+                // Off the table it falls to the floor, lands and stays there.
+                let below = table.floor_height() - obj.bottom();
+                if below > 0.0 {
+                    obj.position.z += below;
+                    obj.velocity = Vector3::zeros();
+                }
                 normal_sum += normal;
             }
             obj.table_force = normal_sum / n_sub as f64;
