@@ -26,7 +26,9 @@
 //! - objects: upright boxes/cylinders that translate (yaw stays), penalty contact with the
 //!   table (object and table stiffness in series) and exact Coulomb friction impulses,
 //!   integrated in four sub-steps per arm step. A grasped object pressed on the table passes
-//!   the table's force to the arm. Objects do not touch each other or the arm's links.
+//!   the table's force to the arm. Off the table an object falls to the floor
+//!   (`table.floor_depth` below the top), lands and stays. Objects do not touch each other
+//!   or the arm's links.
 //!
 //! Torque inputs and outputs are indexed like [`robot::Robot::joints`] (locked joints
 //! included and ignored).
