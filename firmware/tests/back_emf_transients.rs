@@ -22,10 +22,9 @@
 //! contact that took a pad on an object's top as a 12 mm squeeze (see hil-mock's
 //! `tests/contact.rs`).
 
-use firmware::hardware::{BusVoltage, CurrentSense, Encoder, EncoderError, GateDriver, PhasePwm};
 use firmware::{CurrentCommand, CurrentLoop, PowerStage};
 use protocol::MotorConfig;
-use sim_board::{SimMotor, SimMotorParams};
+use sim_board::{DelayedPwm, SimMotor, SimMotorParams};
 
 const LOOP_HZ: f32 = 20_000.0;
 const TS: f32 = 1.0 / LOOP_HZ;
@@ -50,92 +49,37 @@ fn motor() -> MotorConfig {
     }
 }
 
-/// sim-board's motor with the joint speed imposed and one PWM period of duty delay, as on a
-/// real board (duties written in period k act from period k+1).
-struct ImposedSpeed {
-    sim: SimMotor,
-    pending: [f32; 3],
-    angle: f64,
+/// sim-board's motor with one PWM period of duty delay, as on a real board, at rest at
+/// 0.3 rad; each period is stepped at an imposed joint speed ([`DelayedPwm::step_at_speed`]).
+fn plant() -> DelayedPwm {
+    let cfg = motor();
+    let params = SimMotorParams {
+        bus_voltage: 12.0,
+        rotor_inertia: 3.04e-7,
+        viscous: 0.0,
+        coulomb: 0.0,
+        static_friction: 0.0,
+        ..SimMotorParams::matching(
+            &cfg,
+            &protocol::JointDynamics {
+                inertia: 0.0069,
+                viscous: 0.0,
+                coulomb: 0.0,
+            },
+        )
+    };
+    let mut sim = SimMotor::new(params, SEED).expect("valid motor parameters");
+    sim.set_joint_state(0.3, 0.0);
+    DelayedPwm::new(sim)
 }
 
-impl ImposedSpeed {
-    fn new() -> Self {
-        let cfg = motor();
-        let params = SimMotorParams {
-            bus_voltage: 12.0,
-            rotor_inertia: 3.04e-7,
-            viscous: 0.0,
-            coulomb: 0.0,
-            static_friction: 0.0,
-            ..SimMotorParams::matching(
-                &cfg,
-                &protocol::JointDynamics {
-                    inertia: 0.0069,
-                    viscous: 0.0,
-                    coulomb: 0.0,
-                },
-            )
-        };
-        let sim = SimMotor::new(params, SEED).expect("valid motor parameters");
-        Self {
-            sim,
-            pending: [0.5; 3],
-            angle: 0.3,
-        }
-    }
-
-    /// One PWM period at joint speed `speed`, rad/s.
-    fn step(&mut self, speed: f64) {
-        self.sim.step_electrical(TS, self.angle, speed);
-        self.angle = self.sim.joint_angle();
-        self.sim.set_duties(self.pending);
-    }
-
-    /// Largest true phase current magnitude, A.
-    fn peak_phase(&self) -> f32 {
-        self.sim
-            .true_phase_currents()
-            .iter()
-            .fold(0.0, |m: f32, i| m.max(i.abs()))
-    }
-}
-
-impl PhasePwm for ImposedSpeed {
-    fn set_duties(&mut self, duties: [f32; 3]) {
-        self.pending = duties;
-    }
-    fn enable(&mut self) {
-        self.sim.enable();
-    }
-    fn disable(&mut self) {
-        self.sim.disable();
-    }
-    fn brake(&mut self) {
-        self.sim.brake();
-    }
-    fn is_enabled(&self) -> bool {
-        self.sim.is_enabled()
-    }
-}
-impl CurrentSense for ImposedSpeed {
-    fn phase_currents(&mut self) -> [f32; 3] {
-        self.sim.phase_currents()
-    }
-}
-impl BusVoltage for ImposedSpeed {
-    fn bus_voltage(&mut self) -> f32 {
-        self.sim.bus_voltage()
-    }
-}
-impl Encoder for ImposedSpeed {
-    fn angle(&mut self) -> Result<f32, EncoderError> {
-        self.sim.angle()
-    }
-}
-impl GateDriver for ImposedSpeed {
-    fn fault(&mut self) -> bool {
-        self.sim.fault()
-    }
+/// Largest true phase current magnitude, A.
+fn peak_phase(plant: &DelayedPwm) -> f32 {
+    plant
+        .sim()
+        .true_phase_currents()
+        .iter()
+        .fold(0.0, |m: f32, i| m.max(i.abs()))
 }
 
 /// What one run did.
@@ -152,7 +96,7 @@ struct Run {
 /// `iq_after` with the joint speed going to `speed_after` either in one servo period's step
 /// (`step = true`, the rig's way) or linearly over that servo period (a continuous rotor).
 fn run(iq_before: f32, iq_after: f32, speed_before: f64, speed_after: f64, step: bool) -> Run {
-    let mut plant = ImposedSpeed::new();
+    let mut plant = plant();
     let mut current_loop = CurrentLoop::new();
     current_loop.configure(&motor(), CURRENT_MAX, LOOP_HZ);
     assert!(current_loop.is_configured());
@@ -164,12 +108,12 @@ fn run(iq_before: f32, iq_after: f32, speed_before: f64, speed_after: f64, step:
     // (a board is armed at rest; the joint here is already moving).
     for _ in 0..(10 * PERIODS_PER_SERVO) {
         current_loop.step(&mut plant, &CurrentCommand::default());
-        plant.step(speed_before);
+        plant.step_at_speed(TS, speed_before);
     }
     for _ in 0..(10 * PERIODS_PER_SERVO) {
         let feedback = current_loop.step(&mut plant, &drive(iq_before));
         assert!(!feedback.over_current, "tripped while settling");
-        plant.step(speed_before);
+        plant.step_at_speed(TS, speed_before);
     }
     let mut out = Run {
         tripped: false,
@@ -183,8 +127,8 @@ fn run(iq_before: f32, iq_after: f32, speed_before: f64, speed_after: f64, step:
         };
         let feedback = current_loop.step(&mut plant, &drive(iq_after));
         out.tripped |= feedback.over_current;
-        plant.step(speed);
-        out.peak = out.peak.max(plant.peak_phase());
+        plant.step_at_speed(TS, speed);
+        out.peak = out.peak.max(peak_phase(&plant));
     }
     out
 }

@@ -30,6 +30,17 @@ impl DelayedPwm {
         self.sim.set_duties(self.pending);
     }
 
+    /// As [`DelayedPwm::step`], with the joint moving at `velocity` (rad/s) through the
+    /// period instead of by its own mechanics ([`SimMotor::step_electrical`] from the present
+    /// angle, as a rig that integrates the joints itself drives it). Returns the motor's mean
+    /// joint torque over the period, N·m.
+    pub fn step_at_speed(&mut self, dt: f32, velocity: f64) -> f64 {
+        let angle = self.sim.joint_angle();
+        let torque = self.sim.step_electrical(dt, angle, velocity);
+        self.sim.set_duties(self.pending);
+        torque
+    }
+
     /// The emulated motor (true state).
     pub fn sim(&self) -> &SimMotor {
         &self.sim
