@@ -13,15 +13,7 @@ fn position_step_on_sim_board() {
     let index = 3;
     let kp = CRANE_X7[index].2;
     let mut rig = SimRig::new(index, 1.1, 0.02, 1.18337, 0.01, 11);
-    for _ in 0..10 {
-        rig.servo_period(at(0.01));
-    }
-    rig.host
-        .arm(rig.board.controller_mut(), ArmMode::BilateralFollower);
-    for _ in 0..300 {
-        rig.servo_period(at(0.01));
-    }
-    assert_eq!(rig.board.controller().mode(), Mode::BilateralFollower);
+    rig.settle_as_follower(0.01);
     let (start, target) = (rig.theta(), 0.31);
     let mut samples = Vec::new();
     for _ in 0..2000 {

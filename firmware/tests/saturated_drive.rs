@@ -8,7 +8,7 @@
 
 mod support;
 
-use protocol::{ArmMode, LimitFlags, Mode};
+use protocol::{LimitFlags, Mode};
 use sim_board::SimMotorParams;
 use support::sim::{at, sim_joint_config, SimRig};
 use support::{step_figures, CRANE_X7, DT};
@@ -38,15 +38,7 @@ fn a_step_at_the_voltage_limit_does_not_wind_up_the_observer() {
     let mut config = sim_joint_config(GRIPPER, &params);
     config.limits.tracking_error_max = 1.5;
     let mut rig = SimRig::with_motor(params, config, 0.0, 0.005, 21);
-    for _ in 0..10 {
-        rig.servo_period(at(0.005));
-    }
-    rig.host
-        .arm(rig.board.controller_mut(), ArmMode::BilateralFollower);
-    for _ in 0..300 {
-        rig.servo_period(at(0.005));
-    }
-    assert_eq!(rig.board.controller().mode(), Mode::BilateralFollower);
+    rig.settle_as_follower(0.005);
     let start = rig.theta();
     let target = start + STEP;
     let (mut samples, mut peak_speed, mut limited) = (Vec::new(), 0.0f32, 0u32);

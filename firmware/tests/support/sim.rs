@@ -2,7 +2,7 @@
 
 use super::{board_config, crane_joint, identity, Host, CRANE_X7};
 use firmware::Board;
-use protocol::{JointCommand, JointConfig};
+use protocol::{ArmMode, JointCommand, JointConfig, Mode};
 use sim_board::{DelayedPwm, Gravity, SimMotor, SimMotorParams};
 
 /// Current-loop rate, Hz.
@@ -117,6 +117,20 @@ impl SimRig {
             self.period();
         }
         self.host.poll(self.board.controller_mut());
+    }
+
+    /// Boots the board for 10 servo periods with the leader at `position` (rad), arms it as
+    /// a bilateral follower and holds that leader for 300 more (settled, gains ramped in).
+    pub fn settle_as_follower(&mut self, position: f32) {
+        for _ in 0..10 {
+            self.servo_period(at(position));
+        }
+        self.host
+            .arm(self.board.controller_mut(), ArmMode::BilateralFollower);
+        for _ in 0..300 {
+            self.servo_period(at(position));
+        }
+        assert_eq!(self.board.controller().mode(), Mode::BilateralFollower);
     }
 
     /// The true joint angle, rad.
