@@ -4,6 +4,11 @@
 //! publishing is rate-limited, never waits, and counts what it drops.
 #![cfg(feature = "foxglove")]
 
+#[cfg(feature = "rig")]
+mod common;
+
+#[cfg(feature = "rig")]
+use common::rig_pair::rig_pair;
 use futures_util::{SinkExt, StreamExt};
 use host::live::{
     LiveFrame, LiveOptions, LiveView, COMMAND_TOPIC, FOLLOWER_TOPIC, LEADER_TOPIC, STATUS_TOPIC,
@@ -524,47 +529,4 @@ async fn the_safe_start_is_visible_in_the_live_view() {
     assert!(count("align") >= 1, "the alignment is shown");
     assert!(count("ramp") >= 1, "the gain ramp is shown");
     assert_eq!(got.last().map(|g| g.0.as_str()), Some("coupled"));
-}
-
-/// A bilateral pair on a fresh lockstep rig (ideal current loop, `seed`) doing
-/// pick-place-right-to-left, every board ready, and its robot; keep the rig alive while the
-/// pair runs.
-#[cfg(feature = "rig")]
-async fn rig_pair(
-    seed: u64,
-) -> (
-    host::rig::InProcessRig,
-    host::bilateral::Bilateral,
-    robot::Robot,
-) {
-    use host::coupling::{Coupling, CouplingOptions};
-    use host::rig::{rig_links, Clock, InProcessRig, RigOptions};
-    use robot::{Chain, Robot};
-
-    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
-    let robot_path = root.join("robots/crane-x7.toml");
-    let robot = Robot::load(&robot_path).expect("robot file");
-    let options = RigOptions {
-        seed,
-        clock: Clock::Lockstep,
-        ideal_current_loop: true,
-        ..RigOptions::default()
-    };
-    let mut rig = InProcessRig::spawn(
-        &robot_path,
-        &root.join("tasks/pick-place-right-to-left.toml"),
-        options,
-    )
-    .expect("rig");
-    let mut links = rig_links(&robot, &mut rig, Some(Duration::from_millis(200))).expect("links");
-    links
-        .wait_ready(Duration::from_secs(10))
-        .await
-        .expect("boards ready");
-    let coupling = Coupling::new(
-        links.layout().clone(),
-        Chain::from_robot(&robot),
-        CouplingOptions::default(),
-    );
-    (rig, host::bilateral::Bilateral::new(links, coupling), robot)
 }

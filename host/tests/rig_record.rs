@@ -5,16 +5,13 @@
 mod common;
 
 use common::readback::{assert_episode_is, leader_range, Recorded};
+use common::rig_pair::{rig_pair, TASK};
 use dataset::Dataset;
-use hil_mock::rig::RigOptions;
-use host::bilateral::{Bilateral, EngageOptions};
-use host::coupling::{Coupling, CouplingOptions};
+use host::bilateral::EngageOptions;
 use host::record::{record_episode, spec_for};
-use host::rig::{rig_links, Clock, InProcessRig};
 use host::task::TaskInfo;
-use robot::{Chain, Robot};
+use robot::Robot;
 use std::path::PathBuf;
-use std::time::Duration;
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
@@ -25,28 +22,8 @@ async fn record_one(
     seed: u64,
     ticks: usize,
 ) -> (host::record::EpisodeReport, Recorded) {
-    let robot_path = root().join("robots/crane-x7.toml");
-    let task_path = root().join("tasks/pick-place-right-to-left.toml");
-    let robot = Robot::load(&robot_path).expect("robot");
-    let task = TaskInfo::load(&task_path).expect("task");
-    let options = RigOptions {
-        seed,
-        clock: Clock::Lockstep,
-        ideal_current_loop: true,
-        ..RigOptions::default()
-    };
-    let mut rig = InProcessRig::spawn(&robot_path, &task_path, options).expect("rig");
-    let mut links = rig_links(&robot, &mut rig, Some(Duration::from_millis(200))).expect("links");
-    links
-        .wait_ready(Duration::from_secs(10))
-        .await
-        .expect("ready");
-    let coupling = Coupling::new(
-        links.layout().clone(),
-        Chain::from_robot(&robot),
-        CouplingOptions::default(),
-    );
-    let mut pair = Bilateral::new(links, coupling);
+    let (rig, mut pair, _robot) = rig_pair(seed).await;
+    let task = TaskInfo::load(root().join(TASK)).expect("task");
     let mut pushed = Recorded::default();
     let report = record_episode(
         &mut pair,

@@ -5,3 +5,5 @@ pub mod hil_mock;
 pub mod lerobot;
 pub mod readback;
 pub mod reset;
+#[cfg(feature = "rig")]
+pub mod rig_pair;
