@@ -170,6 +170,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
                 ideal_current_loop: args.ideal_current_loop,
                 record: Some(out.join("eval").join(task).join(planner)),
                 sampling: learn::planner::SamplingConfig::default(),
+                hold: host::command_ramp::Hold::Step,
             };
             let json = out.join("eval").join(format!("{task}-{planner}.json"));
             let (report, trace) = eval(&job, Some(json)).await?;

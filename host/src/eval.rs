@@ -3,6 +3,7 @@
 //! with the success rate and its Wilson 95 % interval.
 
 use crate::bilateral::EngageOptions;
+use crate::command_ramp::Hold;
 use crate::coupling::Coupling;
 use crate::execute::Executor;
 use crate::reference_limit::ReferenceLimit;
@@ -31,6 +32,8 @@ pub struct EvalConfig {
     pub planner: PlannerKind,
     /// Sampling / playback planner settings (its seed is offset per trial).
     pub sampling: SamplingConfig,
+    /// How the virtual leader moves between model updates.
+    pub hold: Hold,
     /// Trials.
     pub trials: usize,
     /// Seed of trial 0; trial `i` uses `seed + i` for the rig and the planner noise.
@@ -93,6 +96,8 @@ pub struct EvalReport {
     pub rig: String,
     /// The sampling and playback planners' settings (noise, samples, weighting, precisions).
     pub sampling: SamplingConfig,
+    /// How the virtual leader moved between model updates.
+    pub hold: Hold,
     /// Successful trials.
     pub successes: usize,
     /// Trials run.
@@ -262,6 +267,7 @@ pub async fn evaluate(
             seed: config.seed,
             rig: rig_text,
             sampling: config.sampling.clone(),
+            hold: config.hold,
             successes,
             trials: n,
             rate: if n > 0 {
@@ -302,6 +308,7 @@ async fn trial(
     let limit = ReferenceLimit::for_robot(robot);
     let decimation = model.manifest().decimation;
     let mut exec = Executor::new(links, coupling, limit, planner, decimation);
+    exec.set_hold(config.hold);
     // A fault leaves the rig held at its tick until we stop the boards: judge the scene first.
     exec.defer_stop_on_fault();
     let mut result = TrialResult {

@@ -8,6 +8,7 @@
 //! hardware in real time the cycle's lateness statistics show whether it keeps up.
 
 use crate::bilateral::{arm_and_wait, EngageOptions};
+use crate::command_ramp::{CommandRamp, Hold};
 use crate::coupling::{Coupling, Phase};
 use crate::error::HostError;
 use crate::link::ArmSide;
@@ -63,8 +64,13 @@ pub struct Executor {
     decimation: u64,
     /// The virtual leader the follower tracks: the planner's prediction within `limit`.
     pub leader: ArmState,
-    /// The planner's latest predicted leader state.
+    /// The planner's latest predicted leader state `L̂(k+1)`: where the leader will be one
+    /// model period after the update that predicted it.
     pub predicted_leader: ArmState,
+    /// Where the virtual leader is headed this tick (before `limit`): `predicted_leader`, or
+    /// with [`Hold::Ramp`] the point of the ramp towards it.
+    pub target: ArmState,
+    ramp: Option<CommandRamp>,
     /// Speed, position and torque limits between the prediction and the virtual leader.
     pub limit: ReferenceLimit,
     /// The proportions of the latest update (empty for the baseline).
@@ -127,6 +133,8 @@ impl Executor {
             decimation: decimation.max(1) as u64,
             leader: ArmState::zeros(j),
             predicted_leader: ArmState::zeros(j),
+            target: ArmState::zeros(j),
+            ramp: None,
             limit,
             proportions: Vec::new(),
             timing: PlanTiming::default(),
@@ -136,6 +144,15 @@ impl Executor {
             halt_on_fault: true,
             tick: 0,
         }
+    }
+
+    /// How the virtual leader moves between model updates (default [`Hold::Step`]).
+    pub fn set_hold(&mut self, hold: Hold) {
+        let j = self.leader.theta.len();
+        self.ramp = match hold {
+            Hold::Step => None,
+            Hold::Ramp => Some(CommandRamp::new(j, self.decimation)),
+        };
     }
 
     /// After this, a cycle that finds a fault or a follower board out of its mode returns the
@@ -212,7 +229,11 @@ impl Executor {
 
     /// The follower's command from the present virtual leader and follower state, sent.
     fn respond(&mut self) {
-        self.limit.step(&self.predicted_leader, &mut self.leader);
+        match &mut self.ramp {
+            Some(ramp) => ramp.step(&mut self.target),
+            None => self.target.clone_from(&self.predicted_leader),
+        }
+        self.limit.step(&self.target, &mut self.leader);
         self.coupling.step(&self.leader, &self.links.follower);
         self.links
             .send(ArmSide::Follower, &self.coupling.follower_cmd);
@@ -267,10 +288,13 @@ impl Executor {
             return;
         }
         let (j, p) = (self.leader.theta.len(), &self.predicted);
-        let target = &mut self.predicted_leader;
-        target.theta.copy_from_slice(&p[..j]);
-        target.omega.copy_from_slice(&p[j..2 * j]);
-        target.tau.copy_from_slice(&p[2 * j..3 * j]);
+        let prediction = &mut self.predicted_leader;
+        prediction.theta.copy_from_slice(&p[..j]);
+        prediction.omega.copy_from_slice(&p[j..2 * j]);
+        prediction.tau.copy_from_slice(&p[2 * j..3 * j]);
+        if let Some(ramp) = &mut self.ramp {
+            ramp.retarget(&self.target, &self.predicted_leader);
+        }
     }
 
     fn halt(&mut self) {
@@ -339,6 +363,10 @@ impl Executor {
             *l = -f;
         }
         self.predicted_leader.clone_from(&self.leader);
+        self.target.clone_from(&self.leader);
+        if let Some(ramp) = &mut self.ramp {
+            ramp.rest_at(&self.leader);
+        }
     }
 
     /// Stops every board and waits (up to `limit`) until they report Stopped.

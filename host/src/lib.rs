@@ -9,8 +9,8 @@
 //! - [`record`]: recording episodes into a LeRobotDataset v3 folder;
 //! - `live` (feature `foxglove`): a live view of the pair in Foxglove over its WebSocket;
 //! - [`execute`]: a trained planner in place of the leader arm (autonomous execution), in
-//!   the host cycle or on its own thread ([`planner_thread`]), its prediction within the
-//!   joints' limits ([`reference_limit`]);
+//!   the host cycle or on its own thread ([`planner_thread`]), its prediction reached over
+//!   the model period ([`command_ramp`]) within the joints' limits ([`reference_limit`]);
 //! - `eval` (feature `rig`): closed-loop trials of a model on the rig, success rates;
 //! - [`plot`]: PNG plots of a recorded episode;
 //! - [`report`]: the success-rate table (paper form, Wilson intervals) and its plots;
@@ -22,6 +22,7 @@
 #![deny(missing_docs)]
 
 pub mod bilateral;
+pub mod command_ramp;
 pub mod coupling;
 pub mod error;
 #[cfg(feature = "rig")]

@@ -193,7 +193,11 @@ enum Cmd {
         #[arg(long)]
         record: Option<PathBuf>,
         #[command(flatten)]
-        precision: run_model::PrecisionArgs,
+        sampling: run_model::SamplingArgs,
+        /// How the virtual leader moves between model updates: `step` (the prediction at
+        /// once) or `ramp` (reached over the model period).
+        #[arg(long, default_value = "step")]
+        hold: host::command_ramp::Hold,
     },
     /// The paper's experiment end to end on the emulated rig: record the demonstrations,
     /// train every model, evaluate the four planners on the two validation tasks, report.
@@ -311,7 +315,8 @@ fn main() -> Result<()> {
                 ideal_current_loop,
                 out,
                 record,
-                precision,
+                sampling,
+                hold,
             } => {
                 let variant = (variant != "none").then_some(variant);
                 let job = EvalJob {
@@ -324,7 +329,8 @@ fn main() -> Result<()> {
                     seed,
                     ideal_current_loop,
                     record,
-                    sampling: precision.sampling(),
+                    sampling: sampling.config()?,
+                    hold,
                 };
                 eval(&job, out).await.map(|_| ())
             }
@@ -976,24 +982,7 @@ fn train_config(
 ) -> Result<learn::train::TrainConfig> {
     let mut cfg = learn::train::TrainConfig::preset(preset).context("--preset")?;
     if let Some(file) = file {
-        let text = std::fs::read_to_string(file)
-            .with_context(|| format!("reading training config {}", file.display()))?;
-        let over: toml::Table =
-            toml::from_str(&text).with_context(|| format!("training config {}", file.display()))?;
-        let mut base = toml::Table::try_from(&cfg).context("training preset as TOML")?;
-        for (k, v) in over {
-            if !base.contains_key(&k) {
-                bail!(
-                    "training config {}: unknown field `{k}` (fields: {})",
-                    file.display(),
-                    base.keys().cloned().collect::<Vec<_>>().join(", ")
-                );
-            }
-            base.insert(k, v);
-        }
-        cfg = base
-            .try_into()
-            .with_context(|| format!("training config {}", file.display()))?;
+        cfg = overlay_toml(cfg, file, "training config")?;
     }
     if let Some(t) = target_task {
         cfg.target_task = t;
@@ -1014,6 +1003,32 @@ fn train_config(
         .collect();
     cfg.validate().context("training config")?;
     Ok(cfg)
+}
+
+/// `base` with every field set in the TOML file `file` replaced; an unknown field or a value
+/// of the wrong type is an error naming the file and field (`what`: "training config", …).
+pub(crate) fn overlay_toml<T>(base: T, file: &Path, what: &str) -> Result<T>
+where
+    T: serde::Serialize + serde::de::DeserializeOwned,
+{
+    let text = std::fs::read_to_string(file)
+        .with_context(|| format!("reading {what} {}", file.display()))?;
+    let over: toml::Table =
+        toml::from_str(&text).with_context(|| format!("{what} {}", file.display()))?;
+    let mut table = toml::Table::try_from(&base).with_context(|| format!("{what} as TOML"))?;
+    for (k, v) in over {
+        if !table.contains_key(&k) {
+            bail!(
+                "{what} {}: unknown field `{k}` (fields: {})",
+                file.display(),
+                table.keys().cloned().collect::<Vec<_>>().join(", ")
+            );
+        }
+        table.insert(k, v);
+    }
+    table
+        .try_into()
+        .with_context(|| format!("{what} {}", file.display()))
 }
 
 /// `hpm train`: trains on a blocking thread (burn) with progress bars.
@@ -1068,6 +1083,7 @@ struct EvalJob {
     ideal_current_loop: bool,
     record: Option<PathBuf>,
     sampling: learn::planner::SamplingConfig,
+    hold: host::command_ramp::Hold,
 }
 
 #[cfg(feature = "rig")]
@@ -1098,6 +1114,7 @@ async fn eval(
         variant: job.variant.clone(),
         planner,
         sampling: job.sampling.clone(),
+        hold: job.hold,
         trials: job.trials,
         seed: job.seed,
         ideal_current_loop: job.ideal_current_loop,

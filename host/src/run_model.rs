@@ -11,6 +11,7 @@ use crate::{ctrl_c_flag, locate, print_run_end, print_timing, RigArgs, Setup};
 use anyhow::{Context, Result};
 use clap::Args;
 use host::bilateral::EngageOptions;
+use host::command_ramp::Hold;
 use host::coupling::Coupling;
 use host::execute::Executor;
 use host::reference_limit::ReferenceLimit;
@@ -47,29 +48,45 @@ pub struct RunArgs {
     #[arg(long)]
     duration: Option<f64>,
     #[command(flatten)]
-    precision: PrecisionArgs,
+    sampling: SamplingArgs,
+    /// How the virtual leader moves between model updates: `step` (the prediction at once)
+    /// or `ramp` (reached over the model period: no steps in the command).
+    #[arg(long, default_value = "step")]
+    hold: Hold,
 }
 
-/// Weight precisions of the sampling and playback planners (`hpm run`, `hpm eval`).
-#[derive(Args, Debug, Clone, Copy)]
-pub struct PrecisionArgs {
+/// Settings of the sampling and playback planners (`hpm run`, `hpm eval`).
+#[derive(Args, Debug, Clone)]
+pub struct SamplingArgs {
+    /// TOML file overriding any field of the MC-MPC settings (`learn::planner::SamplingConfig`:
+    /// noise_std, samples_per_primitive, top_m, temperature, alpha, beta, gamma, seed, …).
+    #[arg(long)]
+    pub sampling_config: Option<PathBuf>,
     /// Precision of the primitive bank's weights: f32 (default, equal to training), bf16,
     /// int8 (f32 compute) or int8-int16 (integer compute).
-    #[arg(long, default_value = "f32")]
-    pub primitive_precision: Precision,
-    /// Precision of the L-to-F network's weights (same choices).
-    #[arg(long, default_value = "f32")]
-    pub l_to_f_precision: Precision,
+    #[arg(long)]
+    pub primitive_precision: Option<Precision>,
+    /// Precision of the L-to-F network's weights (same choices; default f32).
+    #[arg(long)]
+    pub l_to_f_precision: Option<Precision>,
 }
 
-impl PrecisionArgs {
-    /// The sampling planners' settings with these precisions.
-    pub fn sampling(&self) -> SamplingConfig {
-        SamplingConfig {
-            primitive_precision: self.primitive_precision,
-            l_to_f_precision: self.l_to_f_precision,
-            ..SamplingConfig::default()
+impl SamplingArgs {
+    /// The planners' settings: the defaults, then the file, then the precision flags.
+    pub fn config(&self) -> Result<SamplingConfig> {
+        let mut cfg = SamplingConfig::default();
+        if let Some(file) = &self.sampling_config {
+            cfg = crate::overlay_toml(cfg, file, "sampling config")?;
+            cfg.validate()
+                .with_context(|| format!("sampling config {}", file.display()))?;
         }
+        if let Some(p) = self.primitive_precision {
+            cfg.primitive_precision = p;
+        }
+        if let Some(p) = self.l_to_f_precision {
+            cfg.l_to_f_precision = p;
+        }
+        Ok(cfg)
     }
 }
 
@@ -107,7 +124,7 @@ async fn drive(
         links.shutdown().await;
         return Err(e).context("connecting to the boards");
     }
-    let planner = match model.planner(kind, &args.precision.sampling(), None) {
+    let planner = match model.planner(kind, &args.sampling.config()?, None) {
         Ok(p) => p,
         Err(e) => {
             links.shutdown().await;
@@ -125,6 +142,7 @@ async fn drive(
         Executor::threaded(links, coupling, limit, planner, decimation)
             .context("starting the planner thread")?
     };
+    exec.set_hold(args.hold);
     let limit = args.duration.or_else(|| {
         rig.present()
             .then(|| TaskInfo::load(locate(&args.task)).ok().map(|t| t.duration))

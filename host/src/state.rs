@@ -129,4 +129,18 @@ impl ArmState {
         out.extend_from_slice(&self.omega);
         out.extend_from_slice(&self.tau);
     }
+
+    /// Sets every channel to `from + a·(to − from)` (`a` = 0 gives `from`, 1 gives `to`).
+    pub fn set_between(&mut self, from: &ArmState, to: &ArmState, a: f32) {
+        let pairs = [
+            (&mut self.theta, &from.theta, &to.theta),
+            (&mut self.omega, &from.omega, &to.omega),
+            (&mut self.tau, &from.tau, &to.tau),
+        ];
+        for (out, from, to) in pairs {
+            for ((o, f), t) in out.iter_mut().zip(from).zip(to) {
+                *o = f + a * (t - f);
+            }
+        }
+    }
 }

@@ -34,7 +34,7 @@ fn train_save_load_and_run_every_planner() {
         report.seconds,
         report.decimation
     );
-    assert_eq!(report.decimation, 10, "1 kHz servo, 10 ms model period");
+    assert_eq!(report.decimation, 40, "1 kHz servo, 40 ms model period");
     assert_eq!(report.primitives, 8);
     assert_eq!(report.networks.len(), 1 + 1 + 8 + 1 + 1);
     for n in &report.networks {

@@ -94,7 +94,11 @@ impl TrainConfig {
     pub fn paper() -> Self {
         Self {
             preset: "paper".into(),
-            model_period_s: 0.01,
+            // The lab's network period (every 20 ticks of its 2 ms control). Measured on the
+            // demo (session-5 note): at 10 ms a one-step MC-MPC cost barely depends on the
+            // command (the follower moves a few per cent of a reference gap in 10 ms), and the
+            // closed-loop success of every planner but the baseline rose at 40 ms.
+            model_period_s: 0.04,
             horizon: 1,
             sequence_length: 50,
             std_floor: 1.0,
