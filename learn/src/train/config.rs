@@ -94,10 +94,11 @@ impl TrainConfig {
     pub fn paper() -> Self {
         Self {
             preset: "paper".into(),
-            // The lab's network period (every 20 ticks of its 2 ms control). Measured on the
-            // demo (session-5 note): at 10 ms a one-step MC-MPC cost barely depends on the
-            // command (the follower moves a few per cent of a reference gap in 10 ms), and the
-            // closed-loop success of every planner but the baseline rose at 40 ms.
+            // The lab's network period (every 20 ticks of its 2 ms control). At 10 ms the
+            // follower moves a few per cent of a reference gap within one period, so the
+            // MC-MPC's one-period cost hardly depends on the command: on the demo's
+            // right-to-left task the playback planner placed the object in 1 of 10 trials at
+            // 10 ms and 9 of 10 at 40 ms, the learning-based one in 0 and 8 of 10.
             model_period_s: 0.04,
             horizon: 1,
             sequence_length: 50,
