@@ -98,7 +98,7 @@ impl TrainConfig {
             // follower moves a few per cent of a reference gap within one period, so the
             // MC-MPC's one-period cost hardly depends on the command: on the demo's
             // right-to-left task the playback planner placed the object in 1 of 10 trials at
-            // 10 ms and 9 of 10 at 40 ms, the learning-based one in 0 and 8 of 10.
+            // 10 ms and 9 of 10 at 40 ms, the learning-based one in 0 and 5 of 10.
             model_period_s: 0.04,
             horizon: 1,
             sequence_length: 50,
