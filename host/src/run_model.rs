@@ -206,3 +206,48 @@ async fn drive(
     result.context("execution stopped")?;
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(file: &str, precision: Option<Precision>) -> (tempfile::TempDir, SamplingArgs) {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("sampling.toml");
+        std::fs::write(&path, file).unwrap();
+        let args = SamplingArgs {
+            sampling_config: Some(path),
+            primitive_precision: precision,
+            l_to_f_precision: None,
+        };
+        (dir, args)
+    }
+
+    #[test]
+    fn a_sampling_file_overrides_fields_and_the_flags_override_the_file() {
+        let (_dir, a) = args(
+            "beta = 0.5\nprimitive_precision = \"bf16\"\n",
+            Some(Precision::Int8),
+        );
+        let cfg = a.config().unwrap();
+        assert_eq!(cfg.beta, 0.5);
+        assert_eq!(cfg.primitive_precision, Precision::Int8, "the flag wins");
+        assert_eq!(cfg.gamma, SamplingConfig::default().gamma, "untouched");
+    }
+
+    #[test]
+    fn a_bad_sampling_file_is_refused_naming_file_and_field() {
+        for (text, names) in [
+            ("bta = 0.5\n", "unknown field `bta`"),
+            ("beta = \"high\"\n", "in `beta`"),
+            ("top_m = 0\n", "top_m"),
+        ] {
+            let (_dir, a) = args(text, None);
+            let e = format!("{:#}", a.config().unwrap_err());
+            assert!(
+                e.contains("sampling.toml") && e.contains(names),
+                "{text}: {e}"
+            );
+        }
+    }
+}
