@@ -40,6 +40,7 @@ impl std::str::FromStr for Hold {
 pub struct CommandRamp {
     from: ArmState,
     to: ArmState,
+    now: ArmState,
     tick: u64,
     period: u64,
 }
@@ -51,6 +52,7 @@ impl CommandRamp {
         CommandRamp {
             from: ArmState::zeros(joints),
             to: ArmState::zeros(joints),
+            now: ArmState::zeros(joints),
             tick: period,
             period,
         }
@@ -60,23 +62,24 @@ impl CommandRamp {
     pub fn rest_at(&mut self, state: &ArmState) {
         self.from.clone_from(state);
         self.to.clone_from(state);
+        self.now.clone_from(state);
         self.tick = self.period;
     }
 
-    /// A new prediction: the ramp restarts from `current` (the target of the last tick)
-    /// towards `prediction`.
-    pub fn retarget(&mut self, current: &ArmState, prediction: &ArmState) {
-        self.from.clone_from(current);
+    /// A new prediction: the ramp restarts from its present point towards `prediction`.
+    pub fn retarget(&mut self, prediction: &ArmState) {
+        self.from.clone_from(&self.now);
         self.to.clone_from(prediction);
         self.tick = 0;
     }
 
-    /// Advances one servo tick and writes the target of this tick: `1/period` of the way
+    /// Advances one servo tick and returns the target of this tick: `1/period` of the way
     /// further, the prediction itself from the period's last tick on.
-    pub fn step(&mut self, out: &mut ArmState) {
+    pub fn step(&mut self) -> &ArmState {
         self.tick = (self.tick + 1).min(self.period);
         let a = self.tick as f32 / self.period as f32;
-        out.set_between(&self.from, &self.to, a);
+        self.now.set_between(&self.from, &self.to, a);
+        &self.now
     }
 }
 
@@ -95,37 +98,30 @@ mod tests {
     #[test]
     fn a_prediction_is_reached_one_period_after_it_arrives() {
         let mut ramp = CommandRamp::new(2, 4);
-        let mut out = ArmState::zeros(2);
         ramp.rest_at(&state(1.0));
-        ramp.step(&mut out);
-        assert_eq!(out, state(1.0), "at rest the ramp holds");
-        ramp.retarget(&out.clone(), &state(3.0));
+        assert_eq!(*ramp.step(), state(1.0), "at rest the ramp holds");
+        ramp.retarget(&state(3.0));
         let mut seen = Vec::new();
         for _ in 0..6 {
-            ramp.step(&mut out);
-            seen.push(out.theta[0]);
+            seen.push(ramp.step().theta[0]);
         }
         assert_eq!(seen, vec![1.5, 2.0, 2.5, 3.0, 3.0, 3.0]);
-        assert_eq!(out, state(3.0));
+        assert_eq!(*ramp.step(), state(3.0));
     }
 
     #[test]
     fn a_new_prediction_mid_ramp_starts_from_where_the_target_is() {
         let mut ramp = CommandRamp::new(1, 2);
-        let mut out = ArmState::zeros(1);
-        ramp.rest_at(&out.clone());
+        ramp.rest_at(&ArmState::zeros(1));
         let to = |v: f32| ArmState {
             theta: vec![v],
             omega: vec![0.0],
             tau: vec![0.0],
         };
-        ramp.retarget(&out.clone(), &to(1.0));
-        ramp.step(&mut out);
-        assert_eq!(out.theta, vec![0.5]);
-        ramp.retarget(&out.clone(), &to(-0.5));
-        ramp.step(&mut out);
-        assert_eq!(out.theta, vec![0.0]);
-        ramp.step(&mut out);
-        assert_eq!(out.theta, vec![-0.5]);
+        ramp.retarget(&to(1.0));
+        assert_eq!(ramp.step().theta, vec![0.5]);
+        ramp.retarget(&to(-0.5));
+        assert_eq!(ramp.step().theta, vec![0.0]);
+        assert_eq!(ramp.step().theta, vec![-0.5]);
     }
 }

@@ -67,9 +67,8 @@ pub struct Executor {
     /// The planner's latest predicted leader state `L̂(k+1)`: where the leader will be one
     /// model period after the update that predicted it.
     pub predicted_leader: ArmState,
-    /// Where the virtual leader is headed this tick (before `limit`): `predicted_leader`, or
-    /// with [`Hold::Ramp`] the point of the ramp towards it.
-    pub target: ArmState,
+    /// With [`Hold::Ramp`]: the ramp towards `predicted_leader` whose present point `limit`
+    /// follows instead of the prediction itself.
     ramp: Option<CommandRamp>,
     /// Speed, position and torque limits between the prediction and the virtual leader.
     pub limit: ReferenceLimit,
@@ -133,7 +132,6 @@ impl Executor {
             decimation: decimation.max(1) as u64,
             leader: ArmState::zeros(j),
             predicted_leader: ArmState::zeros(j),
-            target: ArmState::zeros(j),
             ramp: None,
             limit,
             proportions: Vec::new(),
@@ -229,11 +227,11 @@ impl Executor {
 
     /// The follower's command from the present virtual leader and follower state, sent.
     fn respond(&mut self) {
-        match &mut self.ramp {
-            Some(ramp) => ramp.step(&mut self.target),
-            None => self.target.clone_from(&self.predicted_leader),
-        }
-        self.limit.step(&self.target, &mut self.leader);
+        let target = match &mut self.ramp {
+            Some(ramp) => ramp.step(),
+            None => &self.predicted_leader,
+        };
+        self.limit.step(target, &mut self.leader);
         self.coupling.step(&self.leader, &self.links.follower);
         self.links
             .send(ArmSide::Follower, &self.coupling.follower_cmd);
@@ -293,7 +291,7 @@ impl Executor {
         prediction.omega.copy_from_slice(&p[j..2 * j]);
         prediction.tau.copy_from_slice(&p[2 * j..3 * j]);
         if let Some(ramp) = &mut self.ramp {
-            ramp.retarget(&self.target, &self.predicted_leader);
+            ramp.retarget(&self.predicted_leader);
         }
     }
 
@@ -363,7 +361,6 @@ impl Executor {
             *l = -f;
         }
         self.predicted_leader.clone_from(&self.leader);
-        self.target.clone_from(&self.leader);
         if let Some(ramp) = &mut self.ramp {
             ramp.rest_at(&self.leader);
         }
