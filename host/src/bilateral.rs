@@ -4,12 +4,13 @@
 use crate::coupling::{Coupling, Phase};
 use crate::error::HostError;
 use crate::link::ArmSide;
-use crate::pair::{LinkNote, PairLinks};
+use crate::pair::{Deadline, LinkNote, PairLinks};
 use protocol::{ArmMode, Mode};
 use std::time::{Duration, Instant};
 use tracing::{info, warn};
 
-/// Limits of the safe start.
+/// Limits of the safe start, on the boards' clock ([`Deadline`]: wall time on hardware,
+/// board ticks on a lockstep rig).
 #[derive(Debug, Clone, Copy)]
 pub struct EngageOptions {
     /// How long the boards may take to report their armed mode.
@@ -137,11 +138,11 @@ impl Bilateral {
         self.coupling.restart();
         self.respond();
         info!("armed; aligning the follower to the leader");
-        let aligned_by = Instant::now() + options.align_timeout;
+        let aligned_by = Deadline::start(&self.links, options.align_timeout);
         while self.coupling.phase() != Phase::Coupled {
             self.cycle().await?;
             on_cycle(self);
-            if Instant::now() > aligned_by {
+            if aligned_by.expired(&self.links) {
                 let (gap, k) = self
                     .coupling
                     .largest_gap(&self.links.leader, &self.links.follower);
@@ -192,11 +193,11 @@ pub(crate) async fn arm_and_wait(
     // Ask again every 100 ms for boards not armed yet (an Arm on an armed board changes
     // nothing): one Arm that did not get through must not leave a lockstep rig, which holds
     // its ticks until every Arm of the session has arrived, and us waiting on each other.
-    let end = Instant::now() + timeout;
+    let deadline = Deadline::start(links, timeout);
     let mut armed = false;
     while !armed {
-        let left = end.saturating_duration_since(Instant::now());
-        if left.is_zero() {
+        let left = deadline.wall_left();
+        if left.is_zero() || deadline.expired(links) {
             break;
         }
         let slice = left.min(Duration::from_millis(100));

@@ -27,7 +27,9 @@ const TARGET_TASKS: [(&str, &str); 2] = [
     ("validation-two-object", "two-object"),
 ];
 /// The four planners, in the paper's row order.
-const PLANNERS: [&str; 4] = ["baseline", "learning", "sampling", "playback"];
+/// The planners evaluated, in report order; `replay` (no model: the stored demonstration's
+/// leader replayed) is the ceiling of what the rig allows with that demonstration.
+const PLANNERS: [&str; 5] = ["baseline", "learning", "sampling", "playback", "replay"];
 
 /// Options of `hpm demo`.
 #[derive(Args, Debug, Clone)]
@@ -109,6 +111,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
             ideal_current_loop: args.ideal_current_loop,
             ptys: false,
             faults: None,
+            lockstep: false,
         };
         record(
             rig,
@@ -125,6 +128,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     // 2. Models, one per validation task.
     let t_train = Instant::now();
     let mut models = Vec::new();
+    let mut held_out = Vec::new();
     for (task, _) in TARGET_TASKS {
         println!("[2/4] training the models for {task}");
         let mut cfg = train_config(
@@ -147,7 +151,8 @@ pub async fn run(args: DemoArgs) -> Result<()> {
             cfg.l_to_f.width = 8;
         }
         let dir = out.join("models").join(task);
-        train(cfg, dataset.clone(), dir.clone()).await?;
+        let report = train(cfg, dataset.clone(), dir.clone()).await?;
+        held_out.push((task, report.held_out));
         models.push(dir);
     }
     let train_s = t_train.elapsed().as_secs_f64();
@@ -241,6 +246,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         target_demos,
         rig_text,
         &md_table,
+        &held_out,
         &reports,
         &images,
         &out,
@@ -271,6 +277,7 @@ fn report_markdown(
     target_demos: usize,
     rig_text: &str,
     table: &str,
+    held_out: &[(&str, Vec<learn::train::HeldOutError>)],
     reports: &[host::eval::EvalReport],
     images: &[(&str, PathBuf)],
     out: &Path,
@@ -297,6 +304,23 @@ fn report_markdown(
         seconds[3]
     );
     let _ = writeln!(s, "## Success rates\n\n{table}");
+    let _ = writeln!(
+        s,
+        "## Do the networks beat \"no change\"?\n\nOpen-loop error on the held-out \
+         demonstrations (whole episodes never trained on), mean squared error in normalised \
+         units, beside persistence (the present follower state as the prediction). A network \
+         whose θ error is not below persistence's is not trained.\n"
+    );
+    for (task, rows) in held_out {
+        let _ = writeln!(
+            s,
+            "**{task}**\n\n| network | samples | θ | θ none | ω | ω none | τ | τ none | beats none on θ |\n|---|---|---|---|---|---|---|---|---|"
+        );
+        for r in rows {
+            let _ = writeln!(s, "{}", r.markdown_row());
+        }
+        let _ = writeln!(s);
+    }
     let _ = writeln!(
         s,
         "Paper: 10 real-robot trials per cell. Measured: emulated rig, numbers exactly as \

@@ -152,12 +152,7 @@ pub enum EvalError {
 
 /// The planner's command-line name.
 pub fn planner_name(kind: PlannerKind) -> &'static str {
-    match kind {
-        PlannerKind::Baseline => "baseline",
-        PlannerKind::Learning => "learning",
-        PlannerKind::Sampling => "sampling",
-        PlannerKind::Playback => "playback",
-    }
+    kind.name()
 }
 
 /// Wilson score interval of `k` successes in `n` trials at z = 1.96 (95 %).
@@ -296,7 +291,7 @@ async fn trial(
 ) -> Result<TrialResult, EvalError> {
     let robot = &config.robot;
     let mut rig = InProcessRig::spawn_task(robot.clone(), task.clone(), options.clone())?;
-    let mut links = rig_links(robot, &mut rig, Some(Duration::from_millis(500)))?;
+    let mut links = rig_links(robot, &mut rig, None)?;
     links.wait_ready(Duration::from_secs(5)).await?;
     let layout = ArmLayout::of(robot);
     let gripper = robot
@@ -305,7 +300,8 @@ async fn trial(
         .and_then(|g| layout.names.iter().position(|n| n == &g.joint));
     let servo_hz = f64::from(robot.boards.servo_hz);
     let coupling = Coupling::for_robot(robot);
-    let limit = ReferenceLimit::for_robot(robot);
+    let limit = ReferenceLimit::for_robot(robot)
+        .with_demonstrated_speed(&model.manifest().demonstrated_speed);
     let decimation = model.manifest().decimation;
     let mut exec = Executor::new(links, coupling, limit, planner, decimation);
     exec.set_hold(config.hold);

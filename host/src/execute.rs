@@ -12,7 +12,7 @@ use crate::command_ramp::{CommandRamp, Hold};
 use crate::coupling::{Coupling, Phase};
 use crate::error::HostError;
 use crate::link::ArmSide;
-use crate::pair::{LinkNote, PairLinks};
+use crate::pair::{Deadline, LinkNote, PairLinks};
 use crate::planner_thread::{PlannerThread, ThreadCounters};
 use crate::reference_limit::ReferenceLimit;
 use crate::state::ArmState;
@@ -325,10 +325,10 @@ impl Executor {
         // waits for this answer before its next tick).
         self.rest_on_follower();
         self.respond();
-        let coupled_by = Instant::now() + options.align_timeout;
+        let coupled_by = Deadline::start(&self.links, options.align_timeout);
         while self.coupling.phase() != Phase::Coupled {
             self.cycle(false).await?;
-            if Instant::now() > coupled_by {
+            if coupled_by.expired(&self.links) {
                 let (gap, k) = self
                     .coupling
                     .largest_gap(&self.leader, &self.links.follower);

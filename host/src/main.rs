@@ -68,6 +68,11 @@ struct RigArgs {
     /// In-process rig: link faults, e.g. `corrupt=1e-5,drop=0.001,reset=follower:3@2s`.
     #[arg(long)]
     faults: Option<String>,
+    /// The boards behind `--leader-ports`/`--follower-ports` are a lockstep rig (`hil-mock
+    /// --lockstep`): judge them in its virtual time — a silent board is a rig waiting for
+    /// us, a closed port is a rig gone — instead of by wall-clock silence.
+    #[arg(long)]
+    lockstep: bool,
 }
 
 #[derive(Subcommand)]
@@ -488,13 +493,13 @@ impl Setup {
                 }
             },
         )?;
-        let mut options = LinkOptions::for_rate(robot.boards.servo_hz);
-        if needs_rig && !args.realtime {
-            // Lockstep: the rig waits for us, so a cycle closed by the wall-clock deadline
-            // (a loaded machine) would change the trajectory; wait well beyond any stall
-            // (the rig's own barrier gives up after 2 s).
-            options.deadline = Duration::from_millis(500);
-        }
+        // Lockstep: the rig waits for us, so a verdict by wall-clock silence (a loaded or
+        // stalled host) would change the trajectory or call a waiting rig lost.
+        let options = if (needs_rig && !args.realtime) || args.lockstep {
+            LinkOptions::lockstep(robot.boards.servo_hz)
+        } else {
+            LinkOptions::for_rate(robot.boards.servo_hz)
+        };
         let links = PairLinks::spawn(ArmLayout::of(&robot), conns, options);
         Ok(Setup {
             robot,
@@ -1064,6 +1069,18 @@ async fn train(
             .map(|p| format!("; loss curves {}", p.display()))
             .unwrap_or_default()
     );
+    print!("{}", learn::train::held_out::table(&report.held_out));
+    for r in report.held_out.iter().filter(|r| !r.beats_persistence()) {
+        warn!(
+            "{} does not beat persistence on the joint angles of the held-out episodes \
+             (θ MSE {:.2}× that of \"no change\"): it is not trained",
+            r.network,
+            r.theta_ratio()
+        );
+    }
+    if report.held_out.is_empty() {
+        warn!("no held-out episodes (every task has one episode): networks are not validated");
+    }
     for w in &report.warnings {
         warn!("{w}");
     }

@@ -10,9 +10,28 @@ use crate::link::{
 use crate::state::{ArmLayout, ArmState};
 use crate::timing::{Samples, Summary};
 use protocol::{ArmMode, Diagnostics, HelloAck, JointCommand, Mode, Telemetry};
+use std::sync::atomic::AtomicU64;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::sync::mpsc;
 use tracing::warn;
+
+/// Which clock the boards' time runs on, and so which clock the host judges them by.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum LinkClock {
+    /// Hardware, or a rig paced by the wall clock: a silent board is a lost board.
+    #[default]
+    RealTime,
+    /// A lockstep rig: its virtual time only runs while the host answers, so a silent board
+    /// is a rig waiting for the host, not a lost one. Verdicts are counted in board ticks
+    /// (see [`Deadline`]); a rig that is gone closes its streams (end of file, at once), and
+    /// wall-clock limits are only a backstop for a rig that is alive but hung.
+    Lockstep,
+}
+
+/// Wall-clock backstop of every wait on a lockstep rig: only a rig that is alive but has
+/// stopped ticking (a hang) runs into it.
+pub const LOCKSTEP_BACKSTOP: Duration = Duration::from_secs(30);
 
 /// Timeouts and the servo period of the host's cycle.
 #[derive(Debug, Clone, Copy)]
@@ -29,6 +48,10 @@ pub struct LinkOptions {
     pub period: Duration,
     /// Longest wait for the slowest board once the first telemetry of a cycle arrived.
     pub deadline: Duration,
+    /// The clock the boards run on.
+    pub clock: LinkClock,
+    /// Servo rate, Hz (converts timeouts into board ticks on a lockstep rig).
+    pub servo_hz: u32,
 }
 
 impl LinkOptions {
@@ -42,7 +65,70 @@ impl LinkOptions {
             max_attempts: 20,
             period,
             deadline: period * 2,
+            clock: LinkClock::RealTime,
+            servo_hz,
         }
+    }
+
+    /// Defaults for a lockstep rig at `servo_hz`: `silence_timeout` is counted in the rig's
+    /// time (a board silent while the others run on is lost; all of them silent is a rig
+    /// waiting for the host); no wall-clock verdict on a cycle's slowest board (the rig holds
+    /// its next tick until every armed board is answered, so waiting longer changes nothing
+    /// but the wall time), only the [`LOCKSTEP_BACKSTOP`]; replies get 5 s (handshakes run
+    /// while the rig idles at real time, on a machine that may be loaded).
+    pub fn lockstep(servo_hz: u32) -> LinkOptions {
+        LinkOptions {
+            reply_timeout: Duration::from_secs(5),
+            deadline: LOCKSTEP_BACKSTOP,
+            clock: LinkClock::Lockstep,
+            ..LinkOptions::for_rate(servo_hz)
+        }
+    }
+}
+
+/// A time limit judged in the clock the boards run on: wall time on hardware and real-time
+/// rigs, board ticks (the follower's, else any board's telemetry) on a lockstep rig — there
+/// with [`LOCKSTEP_BACKSTOP`] of wall time as the limit for a hung rig.
+#[derive(Debug, Clone, Copy)]
+pub struct Deadline {
+    limit: Duration,
+    started: Instant,
+    ticks: Option<(u32, u32)>,
+}
+
+impl Deadline {
+    /// A limit of `limit` from now on `links`' clock.
+    pub fn start(links: &PairLinks, limit: Duration) -> Deadline {
+        let ticks = (links.options.clock == LinkClock::Lockstep).then(|| {
+            let n = (limit.as_secs_f64() * f64::from(links.options.servo_hz)).ceil();
+            (links.board_tick(), n.min(f64::from(u32::MAX / 2)) as u32)
+        });
+        Deadline {
+            limit,
+            started: Instant::now(),
+            ticks,
+        }
+    }
+
+    /// Whether the limit has passed.
+    pub fn expired(&self, links: &PairLinks) -> bool {
+        match self.ticks {
+            None => self.started.elapsed() > self.limit,
+            Some((t0, n)) => {
+                links.board_tick().wrapping_sub(t0) > n
+                    || self.started.elapsed() > LOCKSTEP_BACKSTOP
+            }
+        }
+    }
+
+    /// Wall time left before the limit (lockstep: before the backstop); zero once passed.
+    pub fn wall_left(&self) -> Duration {
+        let limit = if self.ticks.is_some() {
+            LOCKSTEP_BACKSTOP
+        } else {
+            self.limit
+        };
+        limit.saturating_sub(self.started.elapsed())
     }
 }
 
@@ -158,7 +244,13 @@ impl PairLinks {
         let (tx, rx) = mpsc::channel(4096);
         let mut handles = Vec::new();
         let mut status = Vec::new();
+        let progress = Arc::new(AtomicU64::new(0));
+        let others = boards.len().saturating_sub(1).max(1) as u64;
         for (arm, board, config, connector) in boards {
+            let frames_in_silence = (options.silence_timeout.as_secs_f64()
+                * f64::from(options.servo_hz)
+                / f64::from(config.telemetry_decimation.max(1)))
+            .ceil() as u64;
             let spec = BoardSpec {
                 arm,
                 board_id: board,
@@ -167,6 +259,9 @@ impl PairLinks {
                 connect_timeout: options.connect_timeout,
                 silence_timeout: options.silence_timeout,
                 max_attempts: options.max_attempts,
+                clock: options.clock,
+                progress: progress.clone(),
+                silence_frames: frames_in_silence.max(1) * others,
             };
             handles.push(spawn_board(spec, connector, tx.clone()));
             status.push(BoardStatus {
@@ -195,6 +290,25 @@ impl PairLinks {
             last_arrival: None,
             notes: Vec::new(),
         }
+    }
+
+    /// The options the links run with.
+    pub fn options(&self) -> &LinkOptions {
+        &self.options
+    }
+
+    /// The latest board tick seen: the first follower board's, else the first board's with
+    /// telemetry (0 before any). The clock of [`Deadline`] on a lockstep rig.
+    pub fn board_tick(&self) -> u32 {
+        let of = |arm: Option<ArmSide>| {
+            self.status
+                .iter()
+                .filter(|s| arm.is_none_or(|a| s.arm == a))
+                .find_map(|s| s.telemetry.as_ref().map(|t| t.tick))
+        };
+        of(Some(ArmSide::Follower))
+            .or_else(|| of(None))
+            .unwrap_or(0)
     }
 
     /// The arm layout (active joints, boards).
@@ -339,6 +453,15 @@ impl PairLinks {
         any
     }
 
+    /// Longest wall-clock wait for any event before the links count as silent: twice the
+    /// silence timeout in real time, the backstop on a lockstep rig.
+    fn wait_limit(&self) -> Duration {
+        match self.options.clock {
+            LinkClock::RealTime => self.options.silence_timeout * 2,
+            LinkClock::Lockstep => LOCKSTEP_BACKSTOP,
+        }
+    }
+
     /// Waits for the next cycle: fresh telemetry from every ready board, or the deadline
     /// after the first one. Returns what happened to the links meanwhile.
     pub async fn next_cycle(&mut self) -> Result<Vec<LinkNote>, HostError> {
@@ -351,7 +474,7 @@ impl PairLinks {
                     let end = start + self.options.deadline;
                     end.saturating_duration_since(Instant::now())
                 }
-                None => self.options.silence_timeout * 2,
+                None => self.wait_limit(),
             };
             match tokio::time::timeout(limit, self.events.recv()).await {
                 Ok(Some(ev)) => self.handle(ev)?,
@@ -368,7 +491,7 @@ impl PairLinks {
                         // Every link is down (e.g. all reconnecting): let the caller react.
                         break;
                     }
-                    return Err(HostError::Silent(self.options.silence_timeout * 2));
+                    return Err(HostError::Silent(self.wait_limit()));
                 }
             }
         }
@@ -479,11 +602,12 @@ impl PairLinks {
         })
     }
 
-    /// Runs cycles (sending no command) until every board reports Stopped or `limit` passes.
+    /// Runs cycles (sending no command) until every board reports Stopped or `limit` passes
+    /// (on the boards' clock, see [`Deadline`]).
     pub async fn stop_and_wait(&mut self, limit: Duration) -> bool {
         self.stop_all();
-        let end = Instant::now() + limit;
-        while Instant::now() < end {
+        let deadline = Deadline::start(self, limit);
+        while !deadline.expired(self) {
             if self
                 .status
                 .iter()

@@ -19,6 +19,13 @@ pub const SPEED_SHARE_OF_TRIP: f32 = 0.5;
 /// JointLimit trip), rad: a follower led to the very limit overshoots it and latches a fault.
 pub const POSITION_MARGIN: f32 = 0.05;
 
+/// A planner's reference may move this many times faster than the demonstrations did.
+pub const DEMONSTRATED_SPEED_MARGIN: f32 = 1.5;
+
+/// Lowest speed limit the demonstrations can set, rad/s (a joint the operator hardly moved
+/// must still be able to follow a small correction).
+pub const MIN_REFERENCE_SPEED: f32 = 0.3;
+
 /// Per-joint limits of the virtual leader (active joints, in the state's order).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ReferenceLimit {
@@ -62,6 +69,22 @@ impl ReferenceLimit {
             dt: 1.0 / robot.boards.servo_hz as f32,
             slowed_ticks: 0,
         }
+    }
+
+    /// Lowers each joint's speed limit to [`DEMONSTRATED_SPEED_MARGIN`] × the fastest speed
+    /// the demonstrations show for it (`demonstrated`, rad/s, as a model stores it), but not
+    /// below [`MIN_REFERENCE_SPEED`]: a planner need not move faster than the operator did,
+    /// and a follower lagging a faster reference passes its tracking trip. An empty list (a
+    /// model from before) or one of another length changes nothing.
+    pub fn with_demonstrated_speed(mut self, demonstrated: &[f32]) -> ReferenceLimit {
+        if demonstrated.len() == self.speed.len() {
+            for (v, &d) in self.speed.iter_mut().zip(demonstrated) {
+                if d.is_finite() {
+                    *v = v.min((DEMONSTRATED_SPEED_MARGIN * d).max(MIN_REFERENCE_SPEED));
+                }
+            }
+        }
+        self
     }
 
     /// One servo tick: moves `leader` towards `target` within the limits.
@@ -123,6 +146,19 @@ mod tests {
         assert!((leader.theta[0] - 0.5).abs() < 1e-5, "{}", leader.theta[0]);
         // 0.5 rad at 2 mrad per tick: slowed for the first 249 ticks, on target from 250.
         assert!((249..=250).contains(&l.slowed_ticks), "{}", l.slowed_ticks);
+    }
+
+    #[test]
+    fn demonstrations_lower_the_speed_limit_within_bounds() {
+        let l = limit().with_demonstrated_speed(&[1.0, 0.01]);
+        assert_eq!(l.speed, vec![1.5, MIN_REFERENCE_SPEED]);
+        let faster = limit().with_demonstrated_speed(&[5.0, 20.0]);
+        assert_eq!(
+            faster.speed,
+            vec![2.0, 10.0],
+            "never above the robot's own limit"
+        );
+        assert_eq!(limit().with_demonstrated_speed(&[]).speed, limit().speed);
     }
 
     #[test]

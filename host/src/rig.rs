@@ -105,8 +105,13 @@ impl InProcessRig {
     }
 }
 
+/// Cycle deadline on a lockstep rig that injects link faults (a frame it dropped never
+/// comes, and the rig holds its next tick until every armed board is commanded).
+pub const LOSSY_LOCKSTEP_DEADLINE: std::time::Duration = std::time::Duration::from_millis(200);
+
 /// Links to every board of both arms of `rig` (all boards on the rig), with the host's
-/// cycle options for `robot`'s servo rate; `deadline` overrides the cycle deadline.
+/// cycle options for `robot`'s servo rate and the rig's clock; `deadline` overrides the
+/// cycle deadline.
 pub fn rig_links(
     robot: &robot::Robot,
     rig: &mut InProcessRig,
@@ -117,7 +122,19 @@ pub fn rig_links(
     let conns = crate::setup::connectors(ports, crate::setup::DEFAULT_BAUD, |arm, board| {
         rig.take(arm, board)
     })?;
-    let mut options = crate::pair::LinkOptions::for_rate(robot.boards.servo_hz);
+    let rig_options = rig.handle.options();
+    let mut options = match rig_options.clock {
+        Clock::Lockstep => {
+            let mut o = crate::pair::LinkOptions::lockstep(robot.boards.servo_hz);
+            if !rig_options.link_faults.is_none() {
+                // Frames the rig drops or corrupts on purpose never come: the only wall-clock
+                // verdict left on a lockstep rig closes such a cycle.
+                o.deadline = LOSSY_LOCKSTEP_DEADLINE;
+            }
+            o
+        }
+        Clock::RealTime => crate::pair::LinkOptions::for_rate(robot.boards.servo_hz),
+    };
     if let Some(d) = deadline {
         options.deadline = d;
     }

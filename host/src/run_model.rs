@@ -133,7 +133,8 @@ async fn drive(
     };
     let servo_hz = f64::from(robot.boards.servo_hz);
     let coupling = Coupling::for_robot(&robot);
-    let limit = ReferenceLimit::for_robot(&robot);
+    let limit = ReferenceLimit::for_robot(&robot)
+        .with_demonstrated_speed(&model.manifest().demonstrated_speed);
     let decimation = model.manifest().decimation;
     let lockstep_rig = rig.present() && !args.rig.realtime;
     let mut exec = if lockstep_rig {

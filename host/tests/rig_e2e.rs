@@ -39,7 +39,7 @@ async fn pair(seed: u64, faults: &str) -> (Robot, InProcessRig, Bilateral) {
         ..RigOptions::default()
     };
     let mut rig = InProcessRig::spawn(&robot_path(), &task_path(), options).expect("rig");
-    let mut links = rig_links(&robot, &mut rig, Some(Duration::from_millis(200))).expect("links");
+    let mut links = rig_links(&robot, &mut rig, None).expect("links");
     links
         .wait_ready(Duration::from_secs(10))
         .await

@@ -1,6 +1,11 @@
-//! Training data preparation: normalisation, decimation with every phase offset, time-based
-//! validation split, and motion-primitive segmentation, each table drawn from the
+//! Training data preparation: normalisation, decimation with every phase offset, validation
+//! on held-out episodes, and motion-primitive segmentation, each table drawn from the
 //! demonstrations of its [`Roles`] role.
+//!
+//! Validation holds out whole episodes, never episode tails: of every task with at least two
+//! episodes, the last `round(validation_fraction × count)` (at least one, never all) validate
+//! every network whose role includes them, so the end of every task is trained and early
+//! stopping scores what execution meets: a new episode. A task with one episode trains only.
 //!
 //! All arrays here are at the servo rate. A "sample at tick `t`" uses the model-period grid
 //! through `t`: `F(t), F(t+D), …` with `D` the decimation, so taking every servo tick as a
@@ -60,8 +65,16 @@ pub struct Prepared {
     pub decimation: usize,
     /// Upper-layer horizon n.
     pub horizon: usize,
-    /// Upper LSTM training window length (model steps).
+    /// Upper LSTM training window length (model steps); with whole-episode windows the
+    /// longest target episode's (shorter ones are padded by holding their last state).
     pub sequence_length: usize,
+    /// Whether the windows are whole episodes from their first tick (one per decimation
+    /// phase): the LSTM is then trained from its zero state exactly as it runs.
+    pub whole_episodes: bool,
+    /// Targets are changes from `F(t)` ([`crate::model::Manifest::residual`]).
+    pub residual: bool,
+    /// Demo positions held out for validation.
+    pub held_out: Vec<usize>,
     /// Normalisation (leader statistics).
     pub norm: Normaliser,
     /// Normalised follower states per demo.
@@ -89,16 +102,22 @@ pub struct PrepareConfig {
     pub decimation: usize,
     /// Upper-layer horizon n (model steps, ≥ 1).
     pub horizon: usize,
-    /// LSTM window length, model steps (≥ 1).
+    /// LSTM window length, model steps; 0: whole episodes from their first tick.
     pub sequence_length: usize,
+    /// Targets as changes from `F(t)` (residual networks).
+    pub residual: bool,
     /// Std floor of the normalisation.
     pub std_floor: f32,
-    /// Final fraction of each episode (and each segment) used for validation, in [0, 0.9].
+    /// Fraction of each task's episodes held out for validation, in [0, 0.9].
     pub validation_fraction: f64,
     /// Segments per demonstration.
     pub primitives_per_demo: usize,
-    /// Segment length jitter: each segment is `(1 ± jitter) / primitives_per_demo` long.
+    /// Segment length jitter: each segment is `(1 ± jitter)·(1 + overlap) / primitives_per_demo`
+    /// long.
     pub segment_jitter: f64,
+    /// Fraction by which segments are lengthened beyond their `T/K` slot so that neighbours
+    /// overlap (with `overlap > jitter / (1 − jitter)` every tick lies in a segment).
+    pub segment_overlap: f64,
     /// Command limits extend the leader data's range by this fraction on each side.
     pub limit_margin: f32,
     /// Seed of the segment lengths.
@@ -142,7 +161,6 @@ pub fn prepare(
     }
     let dec = cfg.decimation.max(1);
     let n = cfg.horizon.max(1);
-    let seq = cfg.sequence_length.max(1);
     let vf = cfg.validation_fraction.clamp(0.0, 0.9);
     for demo in &data.demos {
         for (what, v) in [("follower", &demo.follower), ("leader", &demo.leader)] {
@@ -182,6 +200,8 @@ pub fn prepare(
         hi[c] += pad;
     }
 
+    let held_out = held_out_episodes(data, vf);
+    let is_held = |pos: usize| held_out.contains(&pos);
     let mut follower = Vec::new();
     let mut leader = Vec::new();
     let mut target_steps = (Vec::new(), Vec::new());
@@ -191,52 +211,60 @@ pub fn prepare(
     let mut primitive_samples = Vec::new();
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(cfg.seed);
     let step_span = n * dec; // a step sample reads ticks t ..= t + n·D
+    let whole = cfg.sequence_length == 0;
+    let ticks = |pos: usize| data.demos[pos].follower.len() / d;
+    // Whole-episode windows are as long as the longest target episode (in model steps).
+    let seq = if whole {
+        roles
+            .target
+            .iter()
+            .map(|&p| ticks(p).saturating_sub(step_span) / dec)
+            .max()
+            .unwrap_or(1)
+            .max(1)
+    } else {
+        cfg.sequence_length
+    };
     let window_span = (seq - 1 + n) * dec;
     for (pos, demo) in data.demos.iter().enumerate() {
-        let t_len = demo.follower.len() / d;
+        let t_len = ticks(pos);
         let mut f = demo.follower.clone();
         let mut l = demo.leader.clone();
         norm.normalise_rows(&mut f);
         norm.normalise_rows(&mut l);
         follower.push(f);
         leader.push(l);
-        let cut = ((t_len as f64) * (1.0 - vf)).floor() as usize;
         let p = pos as u32;
+        let validation = is_held(pos);
         let is_target = roles.target.contains(&pos);
-        // Samples ending before the cut train, samples starting after it validate.
-        let side = |t: usize, span: usize| -> Option<bool> {
-            if t + span < cut || vf == 0.0 {
-                Some(false)
-            } else if t >= cut {
-                Some(true)
-            } else {
-                None
-            }
-        };
         for t in 0..t_len.saturating_sub(step_span) {
-            if let Some(validation) = side(t, step_span) {
-                push(&mut all_steps, validation, (p, t as u32));
-                if is_target {
-                    push(&mut target_steps, validation, (p, t as u32));
-                }
+            push(&mut all_steps, validation, (p, t as u32));
+            if is_target {
+                push(&mut target_steps, validation, (p, t as u32));
             }
         }
         if is_target {
-            for t in 0..t_len.saturating_sub(window_span) {
-                if let Some(validation) = side(t, window_span) {
+            if whole {
+                for phase in 0..dec.min(t_len.saturating_sub(step_span)) {
+                    push(&mut windows, validation, (p, phase as u32));
+                }
+            } else {
+                for t in 0..t_len.saturating_sub(window_span) {
                     push(&mut windows, validation, (p, t as u32));
                 }
             }
         }
-        if !roles.primitive.contains(&pos) {
+        if !roles.primitive.contains(&pos) || validation {
             continue;
         }
-        // Primitive segments: centred on `(i + ½)·T/K`, each `(1 ± jitter)·T/K` long.
+        // Primitive segments: centred on `(i + ½)·T/K`, each `(1 ± jitter)(1 + overlap)·T/K`
+        // long; validated on the same share of the task's held-out episodes.
         let k = cfg.primitives_per_demo.max(1);
         let base = t_len as f64 / k as f64;
         for i in 0..k {
             let u = (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
-            let len = base * (1.0 + cfg.segment_jitter * (2.0 * u - 1.0));
+            let len =
+                base * (1.0 + cfg.segment_jitter * (2.0 * u - 1.0)) * (1.0 + cfg.segment_overlap);
             let centre = (i as f64 + 0.5) * base;
             let start = (centre - len / 2.0).max(0.0).floor() as usize;
             let end = ((centre + len / 2.0).ceil() as usize).min(t_len);
@@ -248,10 +276,19 @@ pub fn prepare(
                     demo.episode
                 )));
             }
-            let scut = start + (((usable_end - start) as f64) * (1.0 - vf)).floor() as usize;
-            let scut = scut.clamp(start + 1, usable_end);
-            let train = (start..scut).map(|t| (p, t as u32)).collect();
-            let val = (scut..usable_end).map(|t| (p, t as u32)).collect();
+            let train = (start..usable_end).map(|t| (p, t as u32)).collect();
+            let mut val = Vec::new();
+            for &h in held_out
+                .iter()
+                .filter(|&&h| data.demos[h].task == demo.task)
+            {
+                let h_len = ticks(h);
+                let scale = h_len as f64 / t_len as f64;
+                let a = (start as f64 * scale).floor() as usize;
+                let b = ((usable_end as f64 * scale).ceil() as usize)
+                    .min(h_len.saturating_sub(step_span));
+                val.extend((a..b).map(|t| (h as u32, t as u32)));
+            }
             segments.push(PrimitiveSegment {
                 index: segments.len(),
                 episode: demo.episode,
@@ -273,6 +310,9 @@ pub fn prepare(
         decimation: dec,
         horizon: n,
         sequence_length: seq,
+        whole_episodes: whole,
+        residual: cfg.residual,
+        held_out,
         norm,
         follower,
         leader,
@@ -285,6 +325,27 @@ pub fn prepare(
     })
 }
 
+/// Demo positions held out for validation: of every task with ≥ 2 episodes, the last
+/// `round(fraction × count)` (at least 1, at most `count − 1`).
+pub fn held_out_episodes(data: &Demonstrations, fraction: f64) -> Vec<usize> {
+    let mut tasks: Vec<&str> = data.demos.iter().map(|d| d.task.as_str()).collect();
+    tasks.sort_unstable();
+    tasks.dedup();
+    let mut out = Vec::new();
+    for task in tasks {
+        let of: Vec<usize> = (0..data.demos.len())
+            .filter(|&p| data.demos[p].task == task)
+            .collect();
+        if of.len() < 2 || fraction <= 0.0 {
+            continue;
+        }
+        let k = ((fraction * of.len() as f64).round() as usize).clamp(1, of.len() - 1);
+        out.extend_from_slice(&of[of.len() - k..]);
+    }
+    out.sort_unstable();
+    out
+}
+
 /// Appends `sample` to the training (`validation` false) or validation side of `table`.
 fn push(table: &mut (Vec<SampleAt>, Vec<SampleAt>), validation: bool, sample: SampleAt) {
     if validation {
@@ -295,8 +356,27 @@ fn push(table: &mut (Vec<SampleAt>, Vec<SampleAt>), validation: bool, sample: Sa
 }
 
 impl Prepared {
+    /// Row `t` of demo `p` (past the end: the last row, as a demonstration that ended holds
+    /// its last state).
     fn row<'a>(&self, v: &'a [Vec<f32>], p: u32, t: usize) -> &'a [f32] {
-        &v[p as usize][t * self.dim..(t + 1) * self.dim]
+        let rows = &v[p as usize];
+        let t = t.min(rows.len() / self.dim - 1);
+        &rows[t * self.dim..(t + 1) * self.dim]
+    }
+
+    /// Appends `target`, or `target − base` for residual networks.
+    fn push_target(&self, out: &mut Vec<f32>, target: &[f32], base: &[f32]) {
+        if self.residual {
+            out.extend(target.iter().zip(base).map(|(y, x)| y - x));
+        } else {
+            out.extend_from_slice(target);
+        }
+    }
+
+    /// Model steps of demo `p` a whole-episode window covers before padding.
+    pub fn steps_of(&self, p: u32) -> usize {
+        (self.follower[p as usize].len() / self.dim).saturating_sub(self.horizon * self.decimation)
+            / self.decimation
     }
 
     /// Lower-MLP batch: inputs `[F(t), F(t+D), …, F(t+nD)]` (`[B × (1+n)·dim]`), targets
@@ -309,7 +389,8 @@ impl Prepared {
             for s in 0..=self.horizon {
                 x.extend_from_slice(self.row(&self.follower, p, t + s * self.decimation));
             }
-            y.extend_from_slice(self.row(&self.leader, p, t + self.decimation));
+            let f = self.row(&self.follower, p, t);
+            self.push_target(y, self.row(&self.leader, p, t + self.decimation), f);
         }
     }
 
@@ -319,9 +400,10 @@ impl Prepared {
         y.clear();
         for &(p, t) in at {
             let t = t as usize;
-            x.extend_from_slice(self.row(&self.follower, p, t));
+            let f = self.row(&self.follower, p, t);
+            x.extend_from_slice(f);
             x.extend_from_slice(self.row(&self.leader, p, t + self.decimation));
-            y.extend_from_slice(self.row(&self.follower, p, t + self.decimation));
+            self.push_target(y, self.row(&self.follower, p, t + self.decimation), f);
         }
     }
 
@@ -342,11 +424,12 @@ impl Prepared {
         for &(p, t0) in at {
             for k in 0..self.sequence_length {
                 let t = t0 as usize + k * dec;
-                x.extend_from_slice(self.row(&self.follower, p, t));
+                let f = self.row(&self.follower, p, t);
+                x.extend_from_slice(f);
                 for s in 1..=self.horizon {
-                    yf.extend_from_slice(self.row(&self.follower, p, t + s * dec));
+                    self.push_target(yf, self.row(&self.follower, p, t + s * dec), f);
                 }
-                yl.extend_from_slice(self.row(&self.leader, p, t + dec));
+                self.push_target(yl, self.row(&self.leader, p, t + dec), f);
             }
         }
     }
@@ -381,27 +464,42 @@ mod tests {
             decimation: 10,
             horizon: 2,
             sequence_length: 5,
+            residual: false,
             std_floor: 1.0,
             validation_fraction: 0.2,
             primitives_per_demo: 10,
             segment_jitter: 0.1,
+            segment_overlap: 0.25,
             limit_margin: 0.1,
             seed: 4,
         }
     }
 
     #[test]
-    fn segments_cover_each_demo_with_jittered_lengths() {
+    fn segments_overlap_cover_every_tick_and_have_jittered_lengths() {
         let data = demos(&[2000, 3000], 1);
         let p = prepare(&data, &Roles::every(data.demos.len()), &cfg()).expect("valid data");
         assert_eq!(p.segments.len(), 20);
         for s in &p.segments {
             let t = if s.episode == 0 { 2000.0 } else { 3000.0 };
+            if s.start == 0 || s.end as f64 == t {
+                continue; // the first and last are clipped at the episode's ends
+            }
             let frac = (s.end - s.start) as f64 / (t / 10.0);
             assert!(
-                (0.89..=1.11).contains(&frac),
-                "segment {s:?}: {frac:.3} of T/10 (bound 0.9–1.1)"
+                (0.89 * 1.25..=1.11 * 1.25).contains(&frac),
+                "segment {s:?}: {frac:.3} of T/10 (bound 0.9–1.1 × 1.25)"
             );
+        }
+        // Every tick of every demonstration lies in some segment, and neighbours overlap.
+        for (e, t_len) in [(0usize, 2000usize), (1, 3000)] {
+            let of: Vec<_> = p.segments.iter().filter(|s| s.episode == e).collect();
+            assert!((0..t_len).all(|t| of.iter().any(|s| s.start <= t && t < s.end)));
+            assert!(of.windows(2).all(|w| w[1].start < w[0].end), "{of:?}");
+        }
+        // Every training tick of a segment trains it (no held-out tail).
+        for (seg, (train, _)) in p.segments.iter().zip(&p.primitive_samples) {
+            assert_eq!(train.first().map(|s| s.1 as usize), Some(seg.start));
         }
         // Same seed ⇒ same table; another seed ⇒ another table.
         let again = prepare(&data, &Roles::every(data.demos.len()), &cfg()).expect("valid data");
@@ -412,17 +510,28 @@ mod tests {
     }
 
     #[test]
-    fn samples_respect_the_split_and_every_phase_is_used() {
-        let data = demos(&[1000], 1);
+    fn validation_holds_out_whole_episodes_and_every_phase_is_used() {
+        // Tasks alternate: task-0 has episodes 0 and 2, task-1 only episode 1.
+        let data = demos(&[1000, 1000, 1000], 1);
         let p = prepare(&data, &Roles::every(data.demos.len()), &cfg()).expect("valid data");
+        assert_eq!(
+            p.held_out,
+            vec![2],
+            "the last task-0 episode; task-1 has one only"
+        );
         let (train, val) = &p.target_steps;
         // Every servo tick starts a sample (all 10 phase offsets of the decimation).
         let phases: std::collections::BTreeSet<u32> = train.iter().map(|s| s.1 % 10).collect();
         assert_eq!(phases.len(), 10);
-        // Training samples end before the cut (tick 800), validation ones start after it.
-        assert!(train.iter().all(|s| s.1 as usize + 20 < 800));
-        assert!(val.iter().all(|s| s.1 >= 800));
-        assert!(!val.is_empty());
+        // Training uses whole episodes 0 and 1 (their ends too), validation all of episode 2.
+        assert!(train.iter().all(|s| s.0 != 2) && val.iter().all(|s| s.0 == 2));
+        assert!(train.iter().any(|s| s.0 == 0 && s.1 as usize + 21 == 1000));
+        assert_eq!(val.len(), 1000 - 20);
+        // No segment is cut from a held-out episode; primitives of task-0 validate on it.
+        assert!(p.segments.iter().all(|s| s.episode != 2));
+        for (seg, (_, v)) in p.segments.iter().zip(&p.primitive_samples) {
+            assert_eq!(!v.is_empty(), seg.episode == 0, "{seg:?}");
+        }
         let mut x = Vec::new();
         let mut y = Vec::new();
         p.lower_batch(&train[..3], &mut x, &mut y);
@@ -431,6 +540,41 @@ mod tests {
         // Target is L(t + D), normalised.
         let t = train[2].1 as usize;
         assert_eq!(y[6..9], p.leader[0][(t + 10) * 3..(t + 11) * 3]);
+        // Residual targets are L(t + D) − F(t).
+        let r = prepare(
+            &data,
+            &Roles::every(data.demos.len()),
+            &PrepareConfig {
+                residual: true,
+                ..cfg()
+            },
+        )
+        .expect("valid data");
+        r.lower_batch(&train[..3], &mut x, &mut y);
+        for c in 0..3 {
+            let want = r.leader[0][(t + 10) * 3 + c] - r.follower[0][t * 3 + c];
+            assert_eq!(y[6 + c], want);
+        }
+    }
+
+    #[test]
+    fn whole_episode_windows_start_at_every_phase_and_hold_the_last_state() {
+        let data = demos(&[1000, 1500, 800], 1);
+        let cfg = PrepareConfig {
+            sequence_length: 0,
+            ..cfg()
+        };
+        let p = prepare(&data, &Roles::every(3), &cfg).expect("valid data");
+        // The longest episode (1500 ticks, horizon 2 × 10) sets the window: 148 steps.
+        assert_eq!(p.sequence_length, (1500 - 20) / 10);
+        assert!(p.whole_episodes);
+        let starts: Vec<SampleAt> = p.windows.0.iter().copied().filter(|s| s.0 == 0).collect();
+        assert_eq!(starts, (0..10).map(|ph| (0, ph)).collect::<Vec<_>>());
+        let (mut x, mut yf, mut yl) = (Vec::new(), Vec::new(), Vec::new());
+        p.window_batch(&[(0, 0)], &mut x, &mut yf, &mut yl);
+        // Past the 1000-tick episode's end the input holds its last row.
+        let last = &p.follower[0][999 * 3..1000 * 3];
+        assert_eq!(&x[x.len() - 3..], last);
     }
 
     #[test]
@@ -456,12 +600,14 @@ mod tests {
         assert_eq!(demos_of(&p.windows), [1].into());
         assert_eq!(demos_of(&p.target_steps), [1].into());
         assert_eq!(demos_of(&p.all_steps), [0, 1, 2].into());
+        // Episode 2 (task-0, like episode 0) is held out: primitives are cut from episode 0
+        // and validated on episode 2.
         let cut: std::collections::BTreeSet<usize> = p.segments.iter().map(|s| s.episode).collect();
-        assert_eq!(cut, [0, 2].into());
-        assert_eq!(p.segments.len(), 20);
+        assert_eq!(cut, [0].into());
+        assert_eq!(p.segments.len(), 10);
         for (seg, (train, val)) in p.segments.iter().zip(&p.primitive_samples) {
-            let pos = seg.episode as u32;
-            assert!(train.iter().chain(val).all(|s| s.0 == pos), "{seg:?}");
+            assert!(train.iter().all(|s| s.0 == 0), "{seg:?}");
+            assert!(!val.is_empty() && val.iter().all(|s| s.0 == 2), "{seg:?}");
         }
         // The normalisation covers every demo, not only the target one.
         let all = Normaliser::fit(

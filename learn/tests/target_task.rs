@@ -92,10 +92,12 @@ fn target_task_roles_primitive_table_and_playback_reference() {
         report.seconds
     );
     assert!(report.seconds < 60.0, "{:.1} s", report.seconds);
+    // Episode 4 (red's second) and 5 (the target's second) are held out for validation:
+    // primitives come from the 3 primitive episodes that train.
     assert_eq!(
         report.primitives,
-        4 * 10,
-        "4 primitive episodes × 10 segments"
+        3 * 10,
+        "3 training primitive episodes × 10 segments"
     );
 
     let model = Model::load(&model_dir, &Expectation::default()).expect("loads");
@@ -114,10 +116,26 @@ fn target_task_roles_primitive_table_and_playback_reference() {
         cited.iter().all(|e| m.roles.primitive.contains(e)),
         "segments cite {cited:?}"
     );
-    for e in [0, 1, 3, 4] {
-        assert_eq!(cited.iter().filter(|&&c| c == e).count(), 10, "episode {e}");
+    for (e, n) in [(0, 10), (1, 10), (3, 10), (4, 0)] {
+        assert_eq!(cited.iter().filter(|&&c| c == e).count(), n, "episode {e}");
     }
-    assert_eq!(m.learning_primitives, vec![0, 13, 26]);
+    assert_eq!(m.dataset.validation_episodes, vec![4, 5]);
+    assert_eq!(m.learning_primitives, vec![0, 10, 20]);
+    // Held-out errors beside persistence for the networks with held-out episodes.
+    let names: Vec<&str> = report.held_out.iter().map(|r| r.network.as_str()).collect();
+    assert!(
+        names.starts_with(&["upper", "baseline_lower", "l_to_f"]),
+        "{names:?}"
+    );
+    assert!(report
+        .held_out
+        .iter()
+        .all(|r| r.samples > 0 && r.model.len() == m.state_dim()));
+    assert_eq!(
+        report.primitive_held_out.len(),
+        10,
+        "red's primitives validate on episode 4"
+    );
 
     // The playback reference is episode 2's follower data, bit for bit.
     let ds = dataset::Dataset::open(&ds_dir).expect("opens");
@@ -157,6 +175,22 @@ fn target_task_roles_primitive_table_and_playback_reference() {
     }
     assert!(differs, "another trajectory must change the commands");
 
+    // Replay sends episode 2's recorded leader, decimated, one step ahead.
+    let leader = decimate(&episode.leader, d, m.decimation, 0);
+    let mut replay = model
+        .planner(PlannerKind::Replay, &sampling, None)
+        .expect("replay");
+    for (k, f) in traj.chunks_exact(d).take(5).enumerate() {
+        replay.update(f, &mut a).expect("valid input");
+        let want = &leader[(k + 1) * d..(k + 2) * d];
+        for (x, y) in a.iter().zip(want) {
+            assert!(
+                (x - y).abs() <= 1e-4 * y.abs().max(1.0),
+                "step {k}: {x} vs {y}"
+            );
+        }
+    }
+
     // The learning-based head weighs the 3 selected primitives.
     let learning = model
         .planner(PlannerKind::Learning, &sampling, None)
@@ -177,7 +211,8 @@ fn primitive_tasks_select_and_missing_tasks_are_named() {
     };
     let report = train(&cfg, &ds_dir, &root.join("red"), Progress::Hidden).expect("trains");
     assert_eq!(report.roles.primitive, vec![0, 4]);
-    assert_eq!(report.primitives, 2 * 2);
+    // Episode 4 (red's second) is held out: red's primitives come from episode 0.
+    assert_eq!(report.primitives, 2);
     let model = Model::load(&root.join("red"), &Expectation::default()).expect("loads");
     let cited: Vec<usize> = model
         .manifest()
@@ -185,7 +220,7 @@ fn primitive_tasks_select_and_missing_tasks_are_named() {
         .iter()
         .map(|s| s.episode)
         .collect();
-    assert_eq!(cited, vec![0, 0, 4, 4]);
+    assert_eq!(cited, vec![0, 0]);
 
     let unknown = TrainConfig {
         target_task: "stack-cups".into(),
@@ -232,7 +267,8 @@ fn without_a_target_task_every_episode_serves_every_role() {
         ..small()
     };
     let report = train(&cfg, &ds_dir, &root.join("model"), Progress::Hidden).expect("trains");
-    assert_eq!(report.primitives, 6 * 2);
+    // Episodes 4 and 5 (the second of their tasks) are held out.
+    assert_eq!(report.primitives, 4 * 2);
     let model = Model::load(&root.join("model"), &Expectation::default()).expect("loads");
     let m = model.manifest();
     assert_eq!(m.target_task, "");

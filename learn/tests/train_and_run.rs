@@ -35,8 +35,9 @@ fn train_save_load_and_run_every_planner() {
         report.decimation
     );
     assert_eq!(report.decimation, 40, "1 kHz servo, 40 ms model period");
-    assert_eq!(report.primitives, 8);
-    assert_eq!(report.networks.len(), 1 + 1 + 8 + 1 + 1);
+    // Two episodes of one task: the second is held out, primitives come from the first.
+    assert_eq!(report.primitives, 4);
+    assert_eq!(report.networks.len(), 1 + 1 + 4 + 1 + 1);
     for n in &report.networks {
         assert!(n.final_train.is_finite(), "{}: {}", n.name, n.final_train);
     }
@@ -53,7 +54,9 @@ fn train_save_load_and_run_every_planner() {
         joints: Some(2),
     };
     let model = Model::load(&dir, &expect).expect("loads");
-    assert_eq!(model.manifest().primitives.len(), 8);
+    assert_eq!(model.manifest().primitives.len(), 4);
+    assert!(model.manifest().residual);
+    assert_eq!(model.manifest().demonstrated_speed.len(), 2);
     let traj: Vec<f32> = learn::model::decimate(&data.demos[0].follower, 6, 10, 0);
     let cfg = SamplingConfig::default();
     for kind in [
@@ -61,6 +64,7 @@ fn train_save_load_and_run_every_planner() {
         PlannerKind::Learning,
         PlannerKind::Sampling,
         PlannerKind::Playback,
+        PlannerKind::Replay,
     ] {
         let mut p = model.planner(kind, &cfg, Some(&traj)).expect("builds");
         let mut out = vec![0.0f32; 6];

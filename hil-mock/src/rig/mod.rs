@@ -61,6 +61,9 @@ use crate::task::{Task, TaskError};
 use crate::world::{Arm, World, WorldError};
 use robot::{Robot, RobotError};
 
+/// Default [`RigOptions::lockstep_timeout`]: far beyond any stall of a live host.
+pub const LOCKSTEP_HOST_BACKSTOP: Duration = Duration::from_secs(30);
+
 /// How the rig's time runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Clock {
@@ -99,9 +102,10 @@ pub struct RigOptions {
     /// may stay Stopped) and the episode starts once every follower board is armed.
     pub operator: bool,
     /// Lockstep: give up waiting for commands after the host was silent this long (wall),
-    /// then run on without waiting until the host sends a Command again. Determinism needs
-    /// it well above the host's longest stall (a loaded CI machine stalls for tens of ms);
-    /// a host on a perfect link never lets it expire.
+    /// then run on without waiting until the host sends a Command again. Only a backstop for
+    /// a host that is gone without closing its streams (a pty whose reader died): a host
+    /// that is merely slow or stalled (a loaded machine, a debugger) must never let it
+    /// expire, or the trajectory changes. Default [`LOCKSTEP_HOST_BACKSTOP`].
     pub lockstep_timeout: Duration,
     /// Lockstep: longest wait for the rest of a session's Arm frames (wall).
     pub arm_timeout: Duration,
@@ -121,8 +125,8 @@ impl Default for RigOptions {
             electrical_substep: None,
             hold_until_armed: true,
             operator: true,
-            lockstep_timeout: Duration::from_secs(2),
-            arm_timeout: Duration::from_secs(2),
+            lockstep_timeout: LOCKSTEP_HOST_BACKSTOP,
+            arm_timeout: Duration::from_secs(10),
             record_every: 0,
         }
     }

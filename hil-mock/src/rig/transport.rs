@@ -7,7 +7,15 @@
 //! lockstep round trip costs one wake-up each way); ptys are served by a reader and a writer
 //! thread per board. When the host does not read (not connected, or too slow), outgoing
 //! bytes that do not fit are dropped, as a UART's bytes are when nobody listens.
+//!
+//! In-process streams are polled outside tokio's cooperative budget ([`unbudgeted`]): the
+//! rig loop polls every stream every tick, often without yielding in between (a host that
+//! answers before the rig waits never makes it wait), and once a task's budget of 128 polls
+//! is spent tokio answers every further poll with `Pending`. A refused write then looked like
+//! a full stream and a board's telemetry was dropped: the lockstep host waited for that frame
+//! while the rig waited for the host's commands, until every link timed out at once.
 
+use std::future::Future;
 use std::io::{self, Read, Write};
 use std::pin::Pin;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -65,7 +73,7 @@ impl Links {
                 return Poll::Ready(Some(m));
             }
         }
-        self.rx.poll_recv(cx)
+        unbudgeted(cx, |cx| self.rx.poll_recv(cx))
     }
 
     /// The next bytes from the host if some are waiting now.
@@ -227,6 +235,13 @@ fn pty_endpoint(
     ))
 }
 
+/// Polls `f` once outside tokio's cooperative budget (see the module docs): `Pending` then
+/// only ever means the stream has no data (read) or no room (write).
+fn unbudgeted<T>(cx: &mut Context<'_>, f: impl FnMut(&mut Context<'_>) -> Poll<T>) -> Poll<T> {
+    let fut = std::pin::pin!(tokio::task::coop::unconstrained(std::future::poll_fn(f)));
+    fut.poll(cx)
+}
+
 impl Endpoint {
     /// The generation of the stream bytes are accepted from.
     pub fn generation(&self) -> u32 {
@@ -240,7 +255,7 @@ impl Endpoint {
         };
         let s = stream.as_mut()?;
         let mut rb = ReadBuf::new(buf);
-        match Pin::new(s).poll_read(cx, &mut rb) {
+        match unbudgeted(cx, |cx| Pin::new(&mut *s).poll_read(cx, &mut rb)) {
             Poll::Ready(Ok(())) if !rb.filled().is_empty() => Some(Incoming {
                 board: self.board,
                 generation: self.generation,
@@ -265,7 +280,7 @@ impl Endpoint {
                 let mut cx = Context::from_waker(Waker::noop());
                 let mut rest = &bytes[..];
                 while !rest.is_empty() {
-                    match Pin::new(&mut *s).poll_write(&mut cx, rest) {
+                    match unbudgeted(&mut cx, |cx| Pin::new(&mut *s).poll_write(cx, rest)) {
                         Poll::Ready(Ok(n)) if n > 0 => rest = &rest[n..],
                         Poll::Ready(Ok(_)) | Poll::Ready(Err(_)) => {
                             *stream = None;
@@ -323,5 +338,56 @@ impl Drop for Endpoint {
         if let EndKind::Pty { stop, .. } = &mut self.kind {
             stop.store(true, Ordering::Relaxed);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tokio::io::AsyncReadExt;
+
+    /// The rig loop sends every board's telemetry each tick without yielding to the runtime
+    /// when the host answers before it waits. Tokio's cooperative budget (128 polls per task
+    /// turn) must not make those writes look like a full stream: a dropped telemetry frame
+    /// leaves a lockstep host waiting for it while the rig waits for the host's commands.
+    #[test]
+    fn sends_are_not_refused_by_the_task_budget() {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_time()
+            .build()
+            .expect("runtime");
+        let boards: Vec<(Arm, BoardInfo)> = vec![(
+            Arm::Follower,
+            BoardInfo {
+                id: 1,
+                port: "rig".into(),
+                joints: vec![0],
+            },
+        )];
+        let (mut links, mut ports, _) = {
+            let _e = rt.enter();
+            open(Kind::InProcess, &boards).expect("links")
+        };
+        let mut host = ports.remove(0).stream;
+        let frames = 1000usize;
+        rt.block_on(async {
+            // One task turn, no await: as a rig loop that never has to wait.
+            for k in 0..frames {
+                links.ends[0].send(vec![(k % 251) as u8; 16]);
+                // The rig also drains what the host sent, as every tick does.
+                assert!(links.try_recv().is_none());
+            }
+        });
+        assert_eq!(
+            links.ends[0].overflowed, 0,
+            "bytes dropped with room in the stream"
+        );
+        let mut got = vec![0u8; frames * 16];
+        rt.block_on(host.read_exact(&mut got))
+            .expect("every byte arrives");
+        assert!(got
+            .chunks(16)
+            .enumerate()
+            .all(|(k, c)| c.iter().all(|&b| b == (k % 251) as u8)));
     }
 }

@@ -10,9 +10,11 @@
 //! [`BoardRequest::Arm`] energises it.
 
 use super::{BoardSession, BoxIo, Connector, LinkError, LinkStats};
+use crate::pair::{LinkClock, LOCKSTEP_BACKSTOP};
 use protocol::{
     ArmMode, BoardConfig, Command, Diagnostics, Frame, HelloAck, Telemetry, ToBoard, ToHost,
 };
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio::sync::mpsc;
@@ -60,7 +62,19 @@ pub struct BoardSpec {
     pub silence_timeout: Duration,
     /// Give up after this many failed connection attempts in a row (0 = never).
     pub max_attempts: u32,
+    /// The clock the board runs on (says what a silence means).
+    pub clock: LinkClock,
+    /// Telemetry frames received by every board task of the session together: on a lockstep
+    /// rig, the rig's time as the host sees it run (a board silent while the others' frames
+    /// keep coming is lost; every board silent is a rig waiting for the host).
+    pub progress: Arc<AtomicU64>,
+    /// Lockstep: frames of the other boards after this board's last one that make it lost
+    /// (`silence_timeout` of rig time).
+    pub silence_frames: u64,
 }
+
+/// How often a silent lockstep board task looks at the others' progress (wall).
+const LOCKSTEP_POLL: Duration = Duration::from_millis(50);
 
 /// What the control loop asks a board task to do.
 #[derive(Debug, Clone)]
@@ -298,6 +312,38 @@ async fn lost(
     let _ = events.send(BoardEvent::Lost { arm, board, reason }).await;
 }
 
+/// Whether a link silent since `since` (wall) is lost, and why, on its clock. Real time: a
+/// silence of `silence_timeout`. Lockstep: the other boards sent `silence_frames` frames
+/// since this board's last one (rig time ran on without it), or — the backstop — nothing at
+/// all came for [`LOCKSTEP_BACKSTOP`] of wall time while the stream stayed open.
+fn silence_verdict(spec: &BoardSpec, since: Instant, progress_seen: u64) -> Option<String> {
+    let silent = since.elapsed();
+    match spec.clock {
+        LinkClock::RealTime => (silent >= spec.silence_timeout)
+            .then(|| format!("no frame for {:?}", spec.silence_timeout)),
+        LinkClock::Lockstep => {
+            let others = spec
+                .progress
+                .load(Ordering::Relaxed)
+                .saturating_sub(progress_seen);
+            if others >= spec.silence_frames {
+                Some(format!(
+                    "no frame while the other boards sent {others} (the rig ran on {:?} of its \
+                     time without this board)",
+                    spec.silence_timeout
+                ))
+            } else if silent >= LOCKSTEP_BACKSTOP {
+                Some(format!(
+                    "no frame from any board for {LOCKSTEP_BACKSTOP:?} of wall time while the \
+                     lockstep rig's stream stayed open: the rig is alive but not ticking (hung)"
+                ))
+            } else {
+                None
+            }
+        }
+    }
+}
+
 /// Whether a session error means "do not retry": the board must not be talked to.
 fn is_fatal(e: &LinkError) -> bool {
     matches!(
@@ -327,16 +373,26 @@ async fn stream(
     let (arm, board) = (spec.arm, spec.board_id);
     let decimation = u32::from(spec.config.telemetry_decimation.max(1));
     let mut last_tick: Option<u32> = None;
+    let poll = match spec.clock {
+        LinkClock::RealTime => spec.silence_timeout,
+        LinkClock::Lockstep => LOCKSTEP_POLL,
+    };
+    let mut silent_since = Instant::now();
+    let mut progress_seen = spec.progress.load(Ordering::Relaxed);
     loop {
         tokio::select! {
-            frame = tokio::time::timeout(spec.silence_timeout, session.link().recv()) => {
+            frame = tokio::time::timeout(poll, session.link().recv()) => {
                 let frame = match frame {
-                    Err(_) => return End::Lost(format!("no frame for {:?}", spec.silence_timeout)),
+                    Err(_) => match silence_verdict(spec, silent_since, progress_seen) {
+                        Some(reason) => return End::Lost(reason),
+                        None => continue,
+                    },
                     Ok(Err(LinkError::Closed)) => return End::Lost("transport closed".into()),
                     Ok(Err(e)) => return End::Lost(e.to_string()),
                     Ok(Ok(f)) => f,
                 };
                 let at = Instant::now();
+                silent_since = at;
                 let counters = session.link().counters();
                 let Frame { msg, .. } = frame;
                 match msg {
@@ -354,6 +410,7 @@ async fn stream(
                             return End::Reset(session.into_inner(), reason);
                         }
                         last_tick = Some(t.tick);
+                        progress_seen = spec.progress.fetch_add(1, Ordering::Relaxed) + 1;
                         if let Ok(mut s) = stats.lock() {
                             s.telemetry(t.tick, t.last_host_seq, decimation, at);
                             s.host_rejects = counters;

@@ -23,7 +23,7 @@ pub async fn rig_pair(seed: u64) -> (InProcessRig, Bilateral, Robot) {
         ..RigOptions::default()
     };
     let mut rig = InProcessRig::spawn(&robot_path, &root.join(TASK), options).expect("rig");
-    let mut links = rig_links(&robot, &mut rig, Some(Duration::from_millis(200))).expect("links");
+    let mut links = rig_links(&robot, &mut rig, None).expect("links");
     links
         .wait_ready(Duration::from_secs(10))
         .await

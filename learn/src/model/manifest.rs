@@ -120,6 +120,16 @@ pub struct Manifest {
     /// Episodes of each training role.
     #[serde(default)]
     pub roles: EpisodeRoles,
+    /// Whether every network predicts a change from the present follower state `F(k)`
+    /// (upper: `F(k+s) − F(k)`; lower and primitives: `L(k+1) − F(k)`; L-to-F:
+    /// `F(k+1) − F(k)`, all normalised) rather than the state itself. "No change" is then
+    /// the zero output, which a network must beat. `false` for models from before.
+    #[serde(default)]
+    pub residual: bool,
+    /// Per joint, the fastest leader speed in the demonstrations, rad/s (empty for models
+    /// from before): the host limits a planner's reference speed by a margin over it.
+    #[serde(default)]
+    pub demonstrated_speed: Vec<f32>,
     /// Training data.
     pub dataset: DatasetInfo,
     /// The training configuration, as JSON.

@@ -13,7 +13,8 @@ pub use store::TensorStore;
 use crate::error::LearnError;
 use crate::kernels::{Dense, LstmLayer, LstmStack, Mlp};
 use crate::planner::{
-    BaselinePlanner, LearningPlanner, OutputLimits, Planner, SamplingConfig, SamplingPlanner,
+    BaselinePlanner, LearningPlanner, OutputLimits, Planner, ReplayPlanner, SamplingConfig,
+    SamplingPlanner,
 };
 use std::path::{Path, PathBuf};
 
@@ -37,6 +38,10 @@ pub mod names {
     /// `[T × 3J]`, physical units (a tensor, not a network).
     pub const PLAYBACK_FOLLOWER: &str = "playback.follower";
 
+    /// The same episode's leader states at the servo rate, `[T × 3J]`, physical units: what
+    /// the `replay` planner sends (a tensor, not a network).
+    pub const PLAYBACK_LEADER: &str = "playback.leader";
+
     /// Name of primitive `p`'s lower MLP.
     pub fn primitive(p: usize) -> String {
         format!("primitive.{p}")
@@ -54,6 +59,30 @@ pub enum PlannerKind {
     Sampling,
     /// MC-MPC against a recorded follower trajectory.
     Playback,
+    /// No model: the recorded leader trajectory replayed as the reference (the ceiling).
+    Replay,
+}
+
+impl PlannerKind {
+    /// Every planner, in report order.
+    pub const ALL: [PlannerKind; 5] = [
+        PlannerKind::Baseline,
+        PlannerKind::Learning,
+        PlannerKind::Sampling,
+        PlannerKind::Playback,
+        PlannerKind::Replay,
+    ];
+
+    /// The name `--planner` takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            PlannerKind::Baseline => "baseline",
+            PlannerKind::Learning => "learning",
+            PlannerKind::Sampling => "sampling",
+            PlannerKind::Playback => "playback",
+            PlannerKind::Replay => "replay",
+        }
+    }
 }
 
 impl std::str::FromStr for PlannerKind {
@@ -64,10 +93,11 @@ impl std::str::FromStr for PlannerKind {
             "learning" => Ok(Self::Learning),
             "sampling" => Ok(Self::Sampling),
             "playback" => Ok(Self::Playback),
+            "replay" => Ok(Self::Replay),
             other => Err(LearnError::Config {
                 field: "planner",
                 value: other.to_string(),
-                reason: "expected baseline, learning, sampling or playback",
+                reason: "expected baseline, learning, sampling, playback or replay",
             }),
         }
     }
@@ -197,14 +227,16 @@ impl Model {
                 found: p.to_string(),
             });
         }
-        if let Some(shape) = self.store.shape(names::PLAYBACK_FOLLOWER) {
-            if shape.len() != 2 || shape[0] == 0 || shape[1] != d {
-                return Err(LearnError::Mismatch {
-                    file: self.dir.join(WEIGHTS_FILE),
-                    field: format!("{} shape", names::PLAYBACK_FOLLOWER),
-                    expected: format!("[T ≥ 1, {d}]"),
-                    found: format!("{shape:?}"),
-                });
+        for name in [names::PLAYBACK_FOLLOWER, names::PLAYBACK_LEADER] {
+            if let Some(shape) = self.store.shape(name) {
+                if shape.len() != 2 || shape[0] == 0 || shape[1] != d {
+                    return Err(LearnError::Mismatch {
+                        file: self.dir.join(WEIGHTS_FILE),
+                        field: format!("{name} shape"),
+                        expected: format!("[T ≥ 1, {d}]"),
+                        found: format!("{shape:?}"),
+                    });
+                }
             }
         }
         for net in &m.networks {
@@ -333,7 +365,14 @@ impl Model {
         self.store.get(names::PLAYBACK_FOLLOWER, shape).ok()
     }
 
-    /// Builds one of the four planners. For [`PlannerKind::Playback`], `trajectory` (a recorded
+    /// The stored playback episode's leader states at the servo rate, `[T × 3J]`, physical
+    /// units (`None` for a model without them: trained before the replay planner existed).
+    pub fn playback_leader(&self) -> Option<&[f32]> {
+        let shape = self.store.shape(names::PLAYBACK_LEADER)?;
+        self.store.get(names::PLAYBACK_LEADER, shape).ok()
+    }
+
+    /// Builds one of the five planners. For [`PlannerKind::Playback`], `trajectory` (a recorded
     /// follower trajectory at the model period, `[len × 3J]`, physical units) overrides the
     /// stored playback reference; with `None` the stored one is used, decimated to the model
     /// period from phase 0.
@@ -345,27 +384,48 @@ impl Model {
     ) -> Result<Box<dyn Planner>, LearnError> {
         let norm = self.manifest.normaliser.clone();
         let n = self.manifest.primitives.len() * config.samples_per_primitive;
+        let residual = self.manifest.residual;
         Ok(match kind {
-            PlannerKind::Baseline => Box::new(BaselinePlanner::new(
-                self.lstm(names::UPPER)?,
-                self.mlp(names::BASELINE_LOWER, 1)?,
-                norm,
-                self.limits(),
-            )?),
-            PlannerKind::Learning => Box::new(LearningPlanner::new(
-                self.lstm(names::LEARNING_UPPER)?,
-                self.learning_primitives()?,
-                norm,
-                self.limits(),
-            )?),
-            PlannerKind::Sampling => Box::new(SamplingPlanner::sampling(
-                self.lstm(names::UPPER)?,
-                self.primitives()?,
-                self.mlp(names::L_TO_F, n)?,
-                norm,
-                self.limits(),
-                config.clone(),
-            )?),
+            PlannerKind::Baseline => Box::new(
+                BaselinePlanner::new(
+                    self.lstm(names::UPPER)?,
+                    self.mlp(names::BASELINE_LOWER, 1)?,
+                    norm,
+                    self.limits(),
+                )?
+                .with_residual(residual),
+            ),
+            PlannerKind::Learning => Box::new(
+                LearningPlanner::new(
+                    self.lstm(names::LEARNING_UPPER)?,
+                    self.learning_primitives()?,
+                    norm,
+                    self.limits(),
+                )?
+                .with_residual(residual),
+            ),
+            PlannerKind::Sampling => Box::new(
+                SamplingPlanner::sampling(
+                    self.lstm(names::UPPER)?,
+                    self.primitives()?,
+                    self.mlp(names::L_TO_F, n)?,
+                    norm,
+                    self.limits(),
+                    config.clone(),
+                )?
+                .with_residual(residual),
+            ),
+            PlannerKind::Replay => {
+                let rows = self.playback_leader().ok_or(LearnError::Config {
+                    field: "planner",
+                    value: "replay".into(),
+                    reason: "the model stores no recorded leader trajectory (trained before \
+                             replay existed): retrain it",
+                })?;
+                let d = self.manifest.state_dim();
+                let leader = decimate(rows, d, self.manifest.decimation, 0);
+                Box::new(ReplayPlanner::new(&leader, norm, self.limits())?)
+            }
             PlannerKind::Playback => {
                 let stored;
                 let traj = match trajectory {
@@ -382,15 +442,18 @@ impl Model {
                         &stored
                     }
                 };
-                Box::new(SamplingPlanner::playback(
-                    traj,
-                    self.manifest.horizon,
-                    self.primitives()?,
-                    self.mlp(names::L_TO_F, n)?,
-                    norm,
-                    self.limits(),
-                    config.clone(),
-                )?)
+                Box::new(
+                    SamplingPlanner::playback(
+                        traj,
+                        self.manifest.horizon,
+                        self.primitives()?,
+                        self.mlp(names::L_TO_F, n)?,
+                        norm,
+                        self.limits(),
+                        config.clone(),
+                    )?
+                    .with_residual(residual),
+                )
             }
         })
     }

@@ -16,6 +16,7 @@ pub struct BaselinePlanner {
     guard: OutputGuard,
     lower_in: Vec<f32>,
     out_norm: Vec<f32>,
+    residual: bool,
 }
 
 impl BaselinePlanner {
@@ -38,7 +39,15 @@ impl BaselinePlanner {
             guard: OutputGuard::new(limits),
             lower_in: vec![0.0; d + horizon * d],
             out_norm: vec![0.0; d],
+            residual: false,
         })
+    }
+
+    /// Residual networks (see [`crate::model::Manifest::residual`]): the upper LSTM predicts
+    /// the changes `F(k+s) − F(k)` and the lower MLP `L(k+1) − F(k)`, in normalised units.
+    pub fn with_residual(mut self, residual: bool) -> Self {
+        self.residual = residual;
+        self
     }
 }
 
@@ -95,7 +104,13 @@ impl Planner for BaselinePlanner {
         let (f, plan) = self.lower_in.split_at_mut(d);
         self.norm.normalise(follower, f);
         plan.copy_from_slice(self.upper.step(f));
+        if self.residual {
+            super::add_state(plan, f);
+        }
         self.lower.forward(&self.lower_in, 1, &mut self.out_norm);
+        if self.residual {
+            super::add_state(&mut self.out_norm, &self.lower_in[..d]);
+        }
         self.guard
             .finish(&self.out_norm, &self.norm, follower, out_leader);
         Ok(Proportions { primitives: &[] })

@@ -20,6 +20,7 @@ pub struct LearningPlanner {
     prim_out: Vec<f32>,
     proportions: Vec<f32>,
     out_norm: Vec<f32>,
+    residual: bool,
 }
 
 impl LearningPlanner {
@@ -60,7 +61,15 @@ impl LearningPlanner {
             proportions: vec![0.0; p],
             out_norm: vec![0.0; d],
             primitives,
+            residual: false,
         })
+    }
+
+    /// Residual networks (see [`crate::model::Manifest::residual`]): the upper LSTM's plan
+    /// and every primitive's output are changes from the present follower state.
+    pub fn with_residual(mut self, residual: bool) -> Self {
+        self.residual = residual;
+        self
     }
 }
 
@@ -112,6 +121,9 @@ impl Planner for LearningPlanner {
         self.norm.normalise(follower, f);
         let up = self.upper.step(f);
         plan.copy_from_slice(&up[..nd]);
+        if self.residual {
+            super::add_state(plan, f);
+        }
         self.proportions.copy_from_slice(&up[nd..]);
         softmax(&mut self.proportions);
         self.out_norm.fill(0.0);
@@ -120,6 +132,10 @@ impl Planner for LearningPlanner {
             for (o, v) in self.out_norm.iter_mut().zip(&self.prim_out) {
                 *o += w * v;
             }
+        }
+        if self.residual {
+            // The proportions sum to 1: the mixture of changes plus F(k).
+            super::add_state(&mut self.out_norm, &self.lower_in[..d]);
         }
         self.guard
             .finish(&self.out_norm, &self.norm, follower, out_leader);

@@ -10,6 +10,7 @@ pub mod baseline;
 pub mod config;
 pub mod guard;
 pub mod learning;
+pub mod replay;
 pub mod sampling;
 pub mod weighting;
 
@@ -17,10 +18,46 @@ pub use baseline::BaselinePlanner;
 pub use config::SamplingConfig;
 pub use guard::{OutputGuard, OutputLimits, PlannerStats};
 pub use learning::LearningPlanner;
+pub use replay::ReplayPlanner;
 pub use sampling::{PhaseTimes, SamplingPlanner};
 pub use weighting::{weigh_samples, Temperature, WeightOutcome};
 
 use crate::error::PlanError;
+
+/// Adds the state `f` (`D` values) to every `D`-chunk of `dst`: a residual network's output
+/// (a change from the present follower state) made absolute.
+pub(crate) fn add_state(dst: &mut [f32], f: &[f32]) {
+    for chunk in dst.chunks_exact_mut(f.len().max(1)) {
+        for (x, v) in chunk.iter_mut().zip(f) {
+            *x += v;
+        }
+    }
+}
+
+/// A recorded trajectory (`[len × D]`, physical units) checked — a whole number of ≥ 1
+/// finite states — and normalised; `what` names it in the error.
+pub(crate) fn normalised_trajectory(
+    rows: &[f32],
+    norm: &crate::normalise::Normaliser,
+    what: &str,
+) -> Result<Vec<f32>, crate::error::LearnError> {
+    let d = norm.dim();
+    if d == 0 || rows.len() < d || !rows.len().is_multiple_of(d) {
+        return Err(crate::error::LearnError::Shape {
+            what: format!("{what} (a whole number of ≥ 1 states)"),
+            expected: d,
+            found: rows.len(),
+        });
+    }
+    if rows.iter().any(|v| !v.is_finite()) {
+        return Err(crate::error::LearnError::Data(format!(
+            "{what} contains non-finite values"
+        )));
+    }
+    let mut out = rows.to_vec();
+    norm.normalise_rows(&mut out);
+    Ok(out)
+}
 
 /// The primitives' proportions used for one update (empty for the baseline), summing to 1.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -33,7 +70,7 @@ pub struct Proportions<'a> {
 ///
 /// States are `3·J` values in physical units laid out `[θ… (rad), ω… (rad/s), τ… (N·m)]`.
 pub trait Planner: Send {
-    /// Short name: `baseline`, `learning`, `sampling` or `playback`.
+    /// Short name: `baseline`, `learning`, `sampling`, `playback` or `replay`.
     fn name(&self) -> &'static str;
 
     /// Elements of a state vector (3·J).

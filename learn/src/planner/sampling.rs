@@ -72,6 +72,7 @@ pub struct SamplingPlanner {
     out_norm: Vec<f32>,
     last_outcome: WeightOutcome,
     phases: PhaseTimes,
+    residual: bool,
 }
 
 impl SamplingPlanner {
@@ -112,20 +113,7 @@ impl SamplingPlanner {
         config: SamplingConfig,
     ) -> Result<Self, LearnError> {
         let d = norm.dim();
-        if d == 0 || trajectory.len() < d || !trajectory.len().is_multiple_of(d) {
-            return Err(LearnError::Shape {
-                what: "playback trajectory (a whole number of ≥ 1 states)".into(),
-                expected: d,
-                found: trajectory.len(),
-            });
-        }
-        if trajectory.iter().any(|v| !v.is_finite()) {
-            return Err(LearnError::Data(
-                "playback trajectory contains non-finite values".into(),
-            ));
-        }
-        let mut rows = trajectory.to_vec();
-        norm.normalise_rows(&mut rows);
+        let rows = super::normalised_trajectory(trajectory, &norm, "playback trajectory")?;
         let len = rows.len() / d;
         Self::build(
             Target::Playback { rows, len, next: 0 },
@@ -198,11 +186,19 @@ impl SamplingPlanner {
             guard: OutputGuard::new(limits),
             last_outcome: WeightOutcome::NoFiniteCost,
             phases: PhaseTimes::default(),
+            residual: false,
             primitives,
             l_to_f,
             norm,
             config,
         })
+    }
+
+    /// Residual networks (see [`crate::model::Manifest::residual`]): the upper LSTM's plan,
+    /// every primitive's `L̂(k+1)` and the L-to-F prediction are changes from `F(k)`.
+    pub fn with_residual(mut self, residual: bool) -> Self {
+        self.residual = residual;
+        self
     }
 
     /// The settings in use.
@@ -240,7 +236,12 @@ impl SamplingPlanner {
         let d = self.norm.dim();
         let (f, plan) = self.lower_in.split_at_mut(d);
         match &mut self.target {
-            Target::Upper(lstm) => plan.copy_from_slice(lstm.step(f)),
+            Target::Upper(lstm) => {
+                plan.copy_from_slice(lstm.step(f));
+                if self.residual {
+                    super::add_state(plan, f);
+                }
+            }
             Target::Playback { rows, len, next } => {
                 let k = *next;
                 for (step, dst) in plan.chunks_exact_mut(d).enumerate() {
@@ -290,6 +291,9 @@ impl Planner for SamplingPlanner {
             .zip(self.prim_out.chunks_exact_mut(d))
         {
             mlp.forward(&self.lower_in, 1, out);
+            if self.residual {
+                super::add_state(out, &self.lower_in[..d]);
+            }
         }
 
         let t2 = Instant::now();
@@ -318,6 +322,9 @@ impl Planner for SamplingPlanner {
         let n = self.primitives.len() * s_per;
         let t3 = Instant::now();
         self.l_to_f.forward(&self.ltof_in, n, &mut self.ltof_out);
+        if self.residual {
+            super::add_state(&mut self.ltof_out[..n * d], &self.lower_in[..d]);
+        }
         let t4 = Instant::now();
 
         // 3. Costs against the target F(k+1) (the plan's first state).

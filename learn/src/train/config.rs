@@ -31,18 +31,26 @@ pub struct TrainConfig {
     pub model_period_s: f64,
     /// Upper-layer prediction horizon n (model steps).
     pub horizon: usize,
-    /// LSTM training window, model steps.
+    /// LSTM training window, model steps; 0: whole episodes from their first tick (the LSTM
+    /// is trained from its zero state through the whole task, exactly as it runs).
     pub sequence_length: usize,
+    /// Networks predict changes from the present follower state (see
+    /// [`crate::model::Manifest::residual`]).
+    pub residual: bool,
     /// Normalisation std floor (1 as in public lab code: channels that barely move stay unscaled).
     pub std_floor: f32,
     /// Std of Gaussian noise added to normalised network inputs during training.
     pub input_noise: f32,
-    /// Final fraction of each episode (and segment) held out for validation.
+    /// Fraction of each task's episodes held out for validation (whole episodes, see
+    /// [`crate::prepare`]).
     pub validation_fraction: f64,
     /// Motion primitives cut from each demonstration.
     pub primitives_per_demo: usize,
-    /// Segment length jitter (0.1 → 0.9–1.1 × 1/K of the demonstration).
+    /// Segment length jitter (0.1 → 0.9–1.1 × 1/K of the demonstration, before the overlap).
     pub segment_jitter: f64,
+    /// Segments are lengthened by this fraction so that neighbours overlap and every tick is
+    /// in some segment (needs `> jitter / (1 − jitter)`).
+    pub segment_overlap: f64,
     /// Command limits extend the leader data's range by this fraction on each side.
     pub limit_margin: f32,
     /// Hidden-layer activation of every MLP.
@@ -61,6 +69,10 @@ pub struct TrainConfig {
     pub batches_per_epoch: usize,
     /// Upper bound on epochs per network.
     pub max_epochs: usize,
+    /// Upper bound on epochs of a network with no held-out data (e.g. a primitive whose task
+    /// has one demonstration): nothing can stop it early, and its training loss keeps falling
+    /// long after it stops generalising.
+    pub max_epochs_unvalidated: usize,
     /// Stop after this many epochs without a better validation loss.
     pub patience: usize,
     /// Validation batches per evaluation (a fixed seeded subset).
@@ -101,12 +113,14 @@ impl TrainConfig {
             // 10 ms and 9 of 10 at 40 ms, the learning-based one in 0 and 5 of 10.
             model_period_s: 0.04,
             horizon: 1,
-            sequence_length: 50,
+            sequence_length: 0,
+            residual: true,
             std_floor: 1.0,
             input_noise: 0.1,
             validation_fraction: 0.2,
             primitives_per_demo: 10,
             segment_jitter: 0.1,
+            segment_overlap: 0.25,
             limit_margin: 0.1,
             activation: Activation::Relu,
             upper: LstmSize {
@@ -125,13 +139,16 @@ impl TrainConfig {
             batch_size: 16,
             batches_per_epoch: 200,
             max_epochs: 200,
+            max_epochs_unvalidated: 40,
             patience: 15,
             validation_batches: 20,
             train_learning_based: true,
             outcomes: Vec::new(),
             target_task: String::new(),
             primitive_tasks: Vec::new(),
-            learning_primitives: 0,
+            // The paper weighs 30 of its 50 primitives in the learning-based model: 50 were
+            // more than its upper layer could learn.
+            learning_primitives: 30,
             seed: 0,
         }
     }
@@ -141,18 +158,18 @@ impl TrainConfig {
     pub fn quick() -> Self {
         Self {
             preset: "quick".into(),
-            sequence_length: 8,
+            // No hidden layer narrower than the 21-value state (7 joints × θ, ω, τ).
             upper: LstmSize {
                 layers: 2,
-                hidden: 16,
+                hidden: 32,
             },
             lower: MlpSize {
                 layers: 3,
-                width: 32,
+                width: 64,
             },
             l_to_f: MlpSize {
                 layers: 3,
-                width: 32,
+                width: 64,
             },
             // Scale joint angles (std ≈ 0.05–0.3 rad) up to unit variance: with the paper
             // preset's floor of 1 they stay unscaled and the loss barely sees a 1 cm reach
@@ -162,6 +179,9 @@ impl TrainConfig {
             learning_rate: 3e-3,
             batches_per_epoch: 50,
             max_epochs: 40,
+            // About where the quick preset's primitives had their best epoch when they were
+            // validated on their segments' tails (median 13.5 of 50 in the session-5 demo).
+            max_epochs_unvalidated: 12,
             patience: 6,
             validation_batches: 4,
             ..Self::paper()
@@ -186,7 +206,6 @@ impl TrainConfig {
         use crate::LearnError::Config;
         let positive = [
             ("horizon", self.horizon),
-            ("sequence_length", self.sequence_length),
             ("primitives_per_demo", self.primitives_per_demo),
             ("upper.layers", self.upper.layers),
             ("upper.hidden", self.upper.hidden),
@@ -236,6 +255,13 @@ impl TrainConfig {
                 field: "validation_fraction",
                 value: self.validation_fraction.to_string(),
                 reason: "must be in [0, 0.9]",
+            });
+        }
+        if !(self.segment_overlap >= 0.0 && self.segment_overlap.is_finite()) {
+            return Err(Config {
+                field: "segment_overlap",
+                value: self.segment_overlap.to_string(),
+                reason: "must be finite and ≥ 0",
             });
         }
         if !(0.0..1.0).contains(&self.segment_jitter) {

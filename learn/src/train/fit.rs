@@ -74,12 +74,20 @@ where
     let mut best = (f64::INFINITY, model.clone());
     let mut cursor = order.len();
     let mut since_best = 0;
-    bar.set_length((cfg.max_epochs * cfg.batches_per_epoch) as u64);
+    // An epoch is at most one pass over the training samples (whole-episode LSTM windows
+    // are few but long).
+    let batches_per_epoch = cfg.batches_per_epoch.min(order.len().div_ceil(bs)).max(1);
+    let max_epochs = if val.is_empty() {
+        cfg.max_epochs.min(cfg.max_epochs_unvalidated.max(1))
+    } else {
+        cfg.max_epochs
+    };
+    bar.set_length((max_epochs * batches_per_epoch) as u64);
     bar.set_position(0);
     bar.set_message(name.to_string());
-    for epoch in 0..cfg.max_epochs {
+    for epoch in 0..max_epochs {
         let mut sum = 0.0;
-        for _ in 0..cfg.batches_per_epoch {
+        for _ in 0..batches_per_epoch {
             if cursor + bs > order.len() {
                 shuffle(&mut order, &mut rng);
                 cursor = 0;
@@ -99,7 +107,7 @@ where
             model = optim.step(cfg.learning_rate, model, grads);
             bar.inc(1);
         }
-        let train_loss = sum / cfg.batches_per_epoch as f64;
+        let train_loss = sum / batches_per_epoch as f64;
         let val_loss = if val.is_empty() {
             f64::NAN
         } else {

@@ -13,11 +13,13 @@
 
 pub mod config;
 pub mod fit;
+pub mod held_out;
 pub mod nets;
 pub mod plot;
 
 pub use config::{LstmSize, MlpSize, TrainConfig};
 pub use fit::Curve;
+pub use held_out::HeldOutError;
 
 use crate::error::LearnError;
 use crate::model::{
@@ -75,6 +77,12 @@ pub struct TrainReport {
     pub roles: EpisodeRoles,
     /// Per-network results.
     pub networks: Vec<NetworkSummary>,
+    /// Open-loop error on the held-out episodes beside persistence: the upper LSTM, the
+    /// baseline's lower MLP, the L-to-F MLP, the learning-based upper LSTM, and the
+    /// primitives pooled (`primitives`); networks without held-out data are absent.
+    pub held_out: Vec<HeldOutError>,
+    /// Every primitive's held-out error (where its task has held-out episodes).
+    pub primitive_held_out: Vec<HeldOutError>,
     /// Loss-curve image, if it could be drawn.
     pub loss_plot: Option<PathBuf>,
     /// Non-fatal problems (e.g. the plot could not be drawn).
@@ -215,7 +223,14 @@ fn learning_loss(
     let out = m.forward(x.clone());
     let fhat = out.clone().narrow(2, 0, n * d);
     let w = softmax(out.narrow(2, n * d, np), 2);
-    let lower_in = Tensor::cat(vec![x, fhat.clone()], 2);
+    // Residual networks: the plan the primitives see is F(k) plus the predicted changes (the
+    // targets `yf`, `yl` are changes too, and the proportions sum to 1).
+    let plan = if p.residual {
+        fhat.clone() + Tensor::cat(vec![x.clone(); n], 2)
+    } else {
+        fhat.clone()
+    };
+    let lower_in = Tensor::cat(vec![x, plan], 2);
     let mut lhat: Tensor<3> = Tensor::zeros([b, s, d], dev);
     for (k, prim) in prims.iter().enumerate() {
         let o = prim.forward(lower_in.clone(), ctx.cfg.activation);
@@ -302,10 +317,12 @@ pub fn train_demonstrations(
             decimation,
             horizon: config.horizon,
             sequence_length: config.sequence_length,
+            residual: config.residual,
             std_floor: config.std_floor,
             validation_fraction: config.validation_fraction,
             primitives_per_demo: config.primitives_per_demo,
             segment_jitter: config.segment_jitter,
+            segment_overlap: config.segment_overlap,
             limit_margin: config.limit_margin,
             seed: config.seed,
         },
@@ -355,6 +372,16 @@ pub fn train_demonstrations(
         Ctx::lstm_loss,
     )?;
     networks.push(upper.valid().export(names::UPPER, &mut store)?);
+    let plain = device.clone().inner();
+    let mut held_out = Vec::new();
+    held_out.extend(held_out::lstm_error(
+        &prepared,
+        &upper.valid(),
+        n * d,
+        names::UPPER,
+        &prepared.windows.1,
+        &plain,
+    )?);
 
     let lower_sizes = mlp_sizes((1 + n) * d, config.lower, d);
     let base = MlpNet::new(&lower_sizes, &mut init, &device);
@@ -366,6 +393,16 @@ pub fn train_demonstrations(
         Ctx::lower_loss,
     )?;
     networks.push(base.valid().export(names::BASELINE_LOWER, &mut store)?);
+    held_out.extend(held_out::mlp_error(
+        &prepared,
+        &base.valid(),
+        held_out::MlpKind::Lower,
+        config.activation,
+        names::BASELINE_LOWER,
+        &prepared.target_steps.1,
+        &plain,
+    )?);
+    let mut primitive_held_out = Vec::new();
 
     let mut prims = Vec::with_capacity(np);
     for k in 0..np {
@@ -379,6 +416,15 @@ pub fn train_demonstrations(
             Ctx::lower_loss,
         )?;
         networks.push(m.valid().export(&name, &mut store)?);
+        primitive_held_out.extend(held_out::mlp_error(
+            &prepared,
+            &m.valid(),
+            held_out::MlpKind::Lower,
+            config.activation,
+            &name,
+            &prepared.primitive_samples[k].1,
+            &plain,
+        )?);
         prims.push(m.no_grad());
     }
 
@@ -391,6 +437,16 @@ pub fn train_demonstrations(
         Ctx::ltof_loss,
     )?;
     networks.push(ltof.valid().export(names::L_TO_F, &mut store)?);
+    held_out.extend(held_out::mlp_error(
+        &prepared,
+        &ltof.valid(),
+        held_out::MlpKind::LToF,
+        config.activation,
+        names::L_TO_F,
+        &prepared.all_steps.1,
+        &plain,
+    )?);
+    held_out.extend(pooled(&primitive_held_out, "primitives"));
 
     if config.train_learning_based {
         let prims: Vec<MlpNet> = learning_subset.iter().map(|&k| prims[k].clone()).collect();
@@ -418,6 +474,14 @@ pub fn train_demonstrations(
             },
         )?;
         networks.push(lu.valid().export(names::LEARNING_UPPER, &mut store)?);
+        held_out.extend(held_out::lstm_error(
+            &prepared,
+            &lu.valid(),
+            n * d + prims.len(),
+            names::LEARNING_UPPER,
+            &prepared.windows.1,
+            &plain,
+        )?);
     }
     ctx.bar.finish_and_clear();
 
@@ -427,6 +491,11 @@ pub fn train_demonstrations(
         names::PLAYBACK_FOLLOWER,
         vec![playback.follower.len() / d, d],
         playback.follower.clone(),
+    )?;
+    store.insert(
+        names::PLAYBACK_LEADER,
+        vec![playback.leader.len() / d, d],
+        playback.leader.clone(),
     )?;
     let episodes_of = |positions: &[usize]| -> Vec<usize> {
         positions.iter().map(|&p| data.demos[p].episode).collect()
@@ -466,10 +535,16 @@ pub fn train_demonstrations(
         },
         target_task: config.target_task.clone(),
         roles: episode_roles.clone(),
+        residual: prepared.residual,
+        demonstrated_speed: demonstrated_speed(data),
         dataset: DatasetInfo {
             hash: data.dataset_hash.clone(),
             episodes: data.demos.iter().map(|e| e.episode).collect(),
-            validation_episodes: Vec::new(),
+            validation_episodes: prepared
+                .held_out
+                .iter()
+                .map(|&p| data.demos[p].episode)
+                .collect(),
             frames: data.demos.iter().map(|e| e.follower.len() / d).sum(),
         },
         training: serde_json::to_value(config).map_err(|e| LearnError::Json {
@@ -516,6 +591,8 @@ pub fn train_demonstrations(
         target_task: config.target_task.clone(),
         roles: episode_roles,
         networks: summaries,
+        held_out,
+        primitive_held_out,
         loss_plot,
         warnings,
         seconds: started.elapsed().as_secs_f64(),
@@ -529,6 +606,39 @@ pub fn train_demonstrations(
             })?;
     crate::model::store::write_atomic(&rpath, &json)?;
     Ok(report)
+}
+
+/// The sample-weighted mean of `rows` as one row named `name` (`None` if empty).
+fn pooled(rows: &[HeldOutError], name: &str) -> Option<HeldOutError> {
+    let first = rows.first()?;
+    let total: usize = rows.iter().map(|r| r.samples).sum();
+    let mean = |f: &dyn Fn(&HeldOutError) -> &Vec<f64>| -> Vec<f64> {
+        (0..f(first).len())
+            .map(|c| {
+                rows.iter().map(|r| f(r)[c] * r.samples as f64).sum::<f64>() / total.max(1) as f64
+            })
+            .collect()
+    };
+    Some(HeldOutError {
+        network: format!("{name} ({} with held-out data)", rows.len()),
+        samples: total,
+        model: mean(&|r| &r.model),
+        persistence: mean(&|r| &r.persistence),
+    })
+}
+
+/// Per joint, the fastest leader speed `|ω|` over every demonstration, rad/s.
+fn demonstrated_speed(data: &Demonstrations) -> Vec<f32> {
+    let j = data.joint_names.len();
+    let mut top = vec![0.0f32; j];
+    for demo in &data.demos {
+        for row in demo.leader.chunks_exact(3 * j) {
+            for (t, w) in top.iter_mut().zip(&row[j..2 * j]) {
+                *t = t.max(w.abs());
+            }
+        }
+    }
+    top
 }
 
 /// Epoch-wise mean of the curves whose name starts with `prefix` (shorter curves stop counting

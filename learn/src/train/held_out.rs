@@ -1,0 +1,238 @@
+//! Open-loop error of each trained network on the held-out episodes, beside "no change"
+//! (persistence): a network that does not beat persistence on the joint angles is not
+//! trained, whatever its loss curve says.
+//!
+//! Errors are mean squared errors in normalised units (z-scores of the leader data), per
+//! channel, over every held-out sample. Persistence predicts the present follower state
+//! `F(k)`: for the upper LSTM `F̂(k+1) = F(k)`, for a lower MLP `L̂(k+1) = F(k)`, for the
+//! L-to-F MLP `F̂(k+1) = F(k)`.
+
+use super::nets::{cube, matrix, to_vec, LstmNet, MlpNet};
+use crate::error::LearnError;
+use crate::kernels::Activation;
+use crate::prepare::{Prepared, SampleAt};
+use burn::tensor::Device;
+use serde::Serialize;
+
+/// Held-out samples evaluated per network at most (a seeded-free, evenly strided subset).
+const MAX_SAMPLES: usize = 20_000;
+
+/// One network's held-out error beside persistence.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct HeldOutError {
+    /// Network name.
+    pub network: String,
+    /// Held-out samples (model steps) evaluated.
+    pub samples: usize,
+    /// Per channel `[θ… ω… τ…]`, the network's MSE (normalised units).
+    pub model: Vec<f64>,
+    /// Per channel, persistence's MSE.
+    pub persistence: Vec<f64>,
+}
+
+impl HeldOutError {
+    fn part(v: &[f64], which: usize) -> f64 {
+        let j = v.len() / 3;
+        let s = &v[which * j..(which + 1) * j];
+        s.iter().sum::<f64>() / j.max(1) as f64
+    }
+
+    /// Mean over joints of `[θ, ω, τ]` MSE: (network, persistence).
+    pub fn by_kind(&self) -> [(f64, f64); 3] {
+        [0, 1, 2].map(|k| (Self::part(&self.model, k), Self::part(&self.persistence, k)))
+    }
+
+    /// Network θ MSE over persistence θ MSE (below 1: it beats "no change").
+    pub fn theta_ratio(&self) -> f64 {
+        let [(m, p), _, _] = self.by_kind();
+        m / p
+    }
+
+    /// Whether it beats persistence on the joint angles.
+    pub fn beats_persistence(&self) -> bool {
+        self.theta_ratio() < 1.0
+    }
+}
+
+/// Evenly strided subset of at most [`MAX_SAMPLES`].
+fn subset(at: &[SampleAt]) -> Vec<SampleAt> {
+    let step = at.len().div_ceil(MAX_SAMPLES).max(1);
+    at.iter().step_by(step).copied().collect()
+}
+
+/// Accumulates squared errors per channel of `pred` and of persistence against `y`; with
+/// residual targets persistence is the zero change, else the base state `base`.
+struct Acc {
+    model: Vec<f64>,
+    none: Vec<f64>,
+    n: usize,
+}
+
+impl Acc {
+    fn new(d: usize) -> Acc {
+        Acc {
+            model: vec![0.0; d],
+            none: vec![0.0; d],
+            n: 0,
+        }
+    }
+
+    fn add(&mut self, pred: &[f32], y: &[f32], base: &[f32], residual: bool) {
+        for c in 0..y.len() {
+            let e = f64::from(pred[c] - y[c]);
+            let p = if residual { y[c] } else { y[c] - base[c] };
+            self.model[c] += e * e;
+            self.none[c] += f64::from(p) * f64::from(p);
+        }
+        self.n += 1;
+    }
+
+    fn finish(self, network: &str) -> Option<HeldOutError> {
+        (self.n > 0).then(|| {
+            let n = self.n as f64;
+            HeldOutError {
+                network: network.to_string(),
+                samples: self.n,
+                model: self.model.iter().map(|v| v / n).collect(),
+                persistence: self.none.iter().map(|v| v / n).collect(),
+            }
+        })
+    }
+}
+
+/// Which batch an MLP reads.
+#[derive(Debug, Clone, Copy)]
+pub enum MlpKind {
+    /// A lower MLP (baseline or primitive): `[F(t), F(t+D..t+nD)] → L(t+D)`.
+    Lower,
+    /// The L-to-F MLP: `[F(t), L(t+D)] → F(t+D)`.
+    LToF,
+}
+
+/// Held-out error of an MLP over `samples` (`None` without samples).
+pub fn mlp_error(
+    data: &Prepared,
+    net: &MlpNet,
+    kind: MlpKind,
+    act: Activation,
+    name: &str,
+    samples: &[SampleAt],
+    device: &Device,
+) -> Result<Option<HeldOutError>, LearnError> {
+    let d = data.dim;
+    let mut acc = Acc::new(d);
+    for chunk in subset(samples).chunks(1024) {
+        let (mut x, mut y) = (Vec::new(), Vec::new());
+        let width = match kind {
+            MlpKind::Lower => {
+                data.lower_batch(chunk, &mut x, &mut y);
+                (1 + data.horizon) * d
+            }
+            MlpKind::LToF => {
+                data.ltof_batch(chunk, &mut x, &mut y);
+                2 * d
+            }
+        };
+        let pred = to_vec(net.forward(matrix(x.clone(), chunk.len(), width, device), act))?;
+        for r in 0..chunk.len() {
+            let base = &x[r * width..r * width + d];
+            acc.add(
+                &pred[r * d..(r + 1) * d],
+                &y[r * d..(r + 1) * d],
+                base,
+                data.residual,
+            );
+        }
+    }
+    Ok(acc.finish(name))
+}
+
+/// Held-out error of an upper LSTM's first predicted state `F̂(k+1)` over the windows
+/// `samples` (padding past an episode's end left out); `outputs` is the LSTM's output width.
+pub fn lstm_error(
+    data: &Prepared,
+    net: &LstmNet,
+    outputs: usize,
+    name: &str,
+    samples: &[SampleAt],
+    device: &Device,
+) -> Result<Option<HeldOutError>, LearnError> {
+    let (d, s, n) = (data.dim, data.sequence_length, data.horizon);
+    let mut acc = Acc::new(d);
+    for chunk in samples.chunks(16) {
+        let (mut x, mut yf, mut yl) = (Vec::new(), Vec::new(), Vec::new());
+        data.window_batch(chunk, &mut x, &mut yf, &mut yl);
+        let pred = to_vec(net.forward(cube(x.clone(), chunk.len(), s, d, device)))?;
+        for (b, &(p, t0)) in chunk.iter().enumerate() {
+            let valid = if data.whole_episodes {
+                data.steps_of(p)
+                    .saturating_sub(t0 as usize / data.decimation.max(1))
+            } else {
+                s
+            };
+            for k in 0..s.min(valid) {
+                let row = b * s + k;
+                acc.add(
+                    &pred[row * outputs..row * outputs + d],
+                    &yf[row * n * d..row * n * d + d],
+                    &x[row * d..(row + 1) * d],
+                    data.residual,
+                );
+            }
+        }
+    }
+    Ok(acc.finish(name))
+}
+
+impl HeldOutError {
+    /// One Markdown table row: network, samples, θ/ω/τ MSE beside persistence, and whether
+    /// θ beats persistence.
+    pub fn markdown_row(&self) -> String {
+        let [t, w, q] = self.by_kind();
+        format!(
+            "| {} | {} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {} |",
+            self.network,
+            self.samples,
+            t.0,
+            t.1,
+            w.0,
+            w.1,
+            q.0,
+            q.1,
+            if self.beats_persistence() {
+                "yes"
+            } else {
+                "**no**"
+            }
+        )
+    }
+}
+
+/// The table `hpm train` prints: per network, held-out θ/ω/τ MSE beside persistence, and a
+/// mark where θ does not beat it.
+pub fn table(rows: &[HeldOutError]) -> String {
+    let mut out = String::from(
+        "held-out open-loop error (normalised MSE; persistence = no change)\n\
+         network                    samples   θ model / none     ω model / none     τ model / none\n",
+    );
+    for r in rows {
+        let [t, w, q] = r.by_kind();
+        out.push_str(&format!(
+            "{:<26} {:>7}   {:.4} / {:.4}    {:.4} / {:.4}    {:.4} / {:.4}{}\n",
+            r.network,
+            r.samples,
+            t.0,
+            t.1,
+            w.0,
+            w.1,
+            q.0,
+            q.1,
+            if r.beats_persistence() {
+                ""
+            } else {
+                "   ← does not beat persistence on θ"
+            }
+        ));
+    }
+    out
+}
