@@ -55,9 +55,10 @@ fn robot() -> Robot {
     Robot::load(robot_path()).expect("robot file")
 }
 
-/// Links to every board of both arms through the rig's ptys (as `--leader-ports` /
-/// `--follower-ports` would give them).
-fn pty_links(rig: &HilMock, robot: &Robot, deadline: Duration) -> PairLinks {
+/// Links to every board of both arms through a lockstep rig's ptys (as `--leader-ports` /
+/// `--follower-ports` with `--lockstep` would give them); `lossy`: the rig injects link
+/// faults, so a cycle whose frame it dropped is closed by a wall-clock deadline.
+fn pty_links(rig: &HilMock, robot: &Robot, lossy: bool) -> PairLinks {
     let (lp, fp) = (rig.ports(ArmSide::Leader), rig.ports(ArmSide::Follower));
     let ports = board_ports(
         robot,
@@ -71,9 +72,11 @@ fn pty_links(rig: &HilMock, robot: &Robot, deadline: Duration) -> PairLinks {
         Err("no in-process rig in this test".into())
     })
     .expect("connectors");
-    let mut opts = LinkOptions::for_rate(robot.boards.servo_hz);
-    opts.deadline = deadline;
-    PairLinks::spawn(ArmLayout::of(robot), conns, opts)
+    let mut options = LinkOptions::lockstep(robot.boards.servo_hz);
+    if lossy {
+        options.deadline = host::rig::LOSSY_LOCKSTEP_DEADLINE;
+    }
+    PairLinks::spawn(ArmLayout::of(robot), conns, options)
 }
 
 fn bilateral(links: PairLinks, robot: &Robot) -> Bilateral {
@@ -320,12 +323,55 @@ async fn handshake_and_mismatched_schemas_over_the_binarys_ptys() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_killed_rig_process_is_reported_at_once() {
+    let _one = one_at_a_time().await;
+    let robot = robot();
+    let mut rig = HilMock::start(TASK, &["--lockstep", "--ideal-current-loop", "--seed", "6"]);
+    let mut links = pty_links(&rig, &robot, false);
+    links
+        .wait_ready(Duration::from_secs(10))
+        .await
+        .expect("boards ready");
+    let mut pair = bilateral(links, &robot);
+    pair.engage(EngageOptions::default())
+        .await
+        .expect("engaged");
+    for _ in 0..200 {
+        pair.cycle().await.expect("cycle");
+    }
+    // SIGKILL mid-episode: the ptys' master ends vanish with the process.
+    let killed = Instant::now();
+    let status = std::process::Command::new("kill")
+        .args(["-9", &rig.pid().to_string()])
+        .status()
+        .expect("kill");
+    assert!(status.success());
+    let err = loop {
+        if let Err(e) = pair.cycle().await {
+            break e;
+        }
+    };
+    let took = killed.elapsed();
+    println!(
+        "after kill -9 of hil-mock: {err} ({:.0} ms)",
+        took.as_secs_f64() * 1e3
+    );
+    assert!(
+        matches!(err, host::error::HostError::LostWhileArmed { .. }),
+        "{err}"
+    );
+    // Stated bound: seen when the port fails, far inside the backstop of a hung rig.
+    assert!(took < host::pair::LOCKSTEP_BACKSTOP / 6, "{took:?}");
+    let _ = rig.stop(Duration::from_secs(5));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn teleoperation_over_the_binarys_ptys() {
     let _one = one_at_a_time().await;
     let robot = robot();
     let mut rig = HilMock::start(TASK, &["--lockstep", "--ideal-current-loop", "--seed", "5"]);
     let t0 = Instant::now();
-    let mut links = pty_links(&rig, &robot, Duration::from_millis(500));
+    let mut links = pty_links(&rig, &robot, false);
     links
         .wait_ready(Duration::from_secs(10))
         .await
@@ -396,7 +442,7 @@ async fn record_through_library(dir: &Path, robot: &Robot, seed: u64, ticks: usi
         TASK,
         &["--lockstep", "--ideal-current-loop", "--seed", &seed],
     );
-    let mut links = pty_links(&rig, robot, Duration::from_millis(500));
+    let mut links = pty_links(&rig, robot, false);
     links
         .wait_ready(Duration::from_secs(10))
         .await
@@ -461,7 +507,7 @@ async fn hpm_teleop_and_record_over_the_binarys_ptys() {
         ];
         let mut args = vec!["teleop"];
         args.extend(ports);
-        args.extend(["--duration", "1"]);
+        args.extend(["--duration", "1", "--lockstep"]);
         let text = hpm(&args, Duration::from_secs(120));
         println!("hpm teleop:\n{}", text.trim());
         assert!(
@@ -498,6 +544,7 @@ async fn hpm_teleop_and_record_over_the_binarys_ptys() {
             "1",
             "--out",
             out_s.as_str(),
+            "--lockstep",
         ]);
         let text = hpm(&args, Duration::from_secs(180));
         println!("hpm record:\n{}", text.trim());
@@ -566,7 +613,7 @@ async fn board_reset_injected_by_the_binary_is_recovered_without_motion() {
             "reset=follower:3@0.5s",
         ],
     );
-    let mut links = pty_links(&rig, &robot, Duration::from_millis(200));
+    let mut links = pty_links(&rig, &robot, true);
     links
         .wait_ready(Duration::from_secs(10))
         .await

@@ -71,8 +71,12 @@ pub struct Prepared {
     /// Whether the windows are whole episodes from their first tick (one per decimation
     /// phase): the LSTM is then trained from its zero state exactly as it runs.
     pub whole_episodes: bool,
-    /// Targets are changes from `F(t)` ([`crate::model::Manifest::residual`]).
+    /// Upper-LSTM and L-to-F targets are changes from `F(t)`
+    /// ([`crate::model::Manifest::residual`]).
     pub residual: bool,
+    /// Lower-MLP (leader) targets are changes from `F(t)`
+    /// ([`crate::model::Manifest::residual_lower`]).
+    pub residual_lower: bool,
     /// Demo positions held out for validation.
     pub held_out: Vec<usize>,
     /// Normalisation (leader statistics).
@@ -104,8 +108,10 @@ pub struct PrepareConfig {
     pub horizon: usize,
     /// LSTM window length, model steps; 0: whole episodes from their first tick.
     pub sequence_length: usize,
-    /// Targets as changes from `F(t)` (residual networks).
+    /// Upper-LSTM and L-to-F targets as changes from `F(t)`.
     pub residual: bool,
+    /// Lower-MLP targets as changes from `F(t)`.
+    pub residual_lower: bool,
     /// Std floor of the normalisation.
     pub std_floor: f32,
     /// Fraction of each task's episodes held out for validation, in [0, 0.9].
@@ -312,6 +318,7 @@ pub fn prepare(
         sequence_length: seq,
         whole_episodes: whole,
         residual: cfg.residual,
+        residual_lower: cfg.residual_lower,
         held_out,
         norm,
         follower,
@@ -364,9 +371,9 @@ impl Prepared {
         &rows[t * self.dim..(t + 1) * self.dim]
     }
 
-    /// Appends `target`, or `target − base` for residual networks.
-    fn push_target(&self, out: &mut Vec<f32>, target: &[f32], base: &[f32]) {
-        if self.residual {
+    /// Appends `target`, or `target − base` if `residual`.
+    fn push_target(residual: bool, out: &mut Vec<f32>, target: &[f32], base: &[f32]) {
+        if residual {
             out.extend(target.iter().zip(base).map(|(y, x)| y - x));
         } else {
             out.extend_from_slice(target);
@@ -390,7 +397,8 @@ impl Prepared {
                 x.extend_from_slice(self.row(&self.follower, p, t + s * self.decimation));
             }
             let f = self.row(&self.follower, p, t);
-            self.push_target(y, self.row(&self.leader, p, t + self.decimation), f);
+            let l = self.row(&self.leader, p, t + self.decimation);
+            Self::push_target(self.residual_lower, y, l, f);
         }
     }
 
@@ -403,7 +411,8 @@ impl Prepared {
             let f = self.row(&self.follower, p, t);
             x.extend_from_slice(f);
             x.extend_from_slice(self.row(&self.leader, p, t + self.decimation));
-            self.push_target(y, self.row(&self.follower, p, t + self.decimation), f);
+            let next = self.row(&self.follower, p, t + self.decimation);
+            Self::push_target(self.residual, y, next, f);
         }
     }
 
@@ -427,9 +436,11 @@ impl Prepared {
                 let f = self.row(&self.follower, p, t);
                 x.extend_from_slice(f);
                 for s in 1..=self.horizon {
-                    self.push_target(yf, self.row(&self.follower, p, t + s * dec), f);
+                    let ahead = self.row(&self.follower, p, t + s * dec);
+                    Self::push_target(self.residual, yf, ahead, f);
                 }
-                self.push_target(yl, self.row(&self.leader, p, t + dec), f);
+                let l = self.row(&self.leader, p, t + dec);
+                Self::push_target(self.residual_lower, yl, l, f);
             }
         }
     }
@@ -465,6 +476,7 @@ mod tests {
             horizon: 2,
             sequence_length: 5,
             residual: false,
+            residual_lower: false,
             std_floor: 1.0,
             validation_fraction: 0.2,
             primitives_per_demo: 10,
@@ -545,7 +557,7 @@ mod tests {
             &data,
             &Roles::every(data.demos.len()),
             &PrepareConfig {
-                residual: true,
+                residual_lower: true,
                 ..cfg()
             },
         )

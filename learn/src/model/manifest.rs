@@ -120,12 +120,16 @@ pub struct Manifest {
     /// Episodes of each training role.
     #[serde(default)]
     pub roles: EpisodeRoles,
-    /// Whether every network predicts a change from the present follower state `F(k)`
-    /// (upper: `F(k+s) − F(k)`; lower and primitives: `L(k+1) − F(k)`; L-to-F:
-    /// `F(k+1) − F(k)`, all normalised) rather than the state itself. "No change" is then
-    /// the zero output, which a network must beat. `false` for models from before.
+    /// Whether the upper LSTM and the L-to-F MLP predict changes from the present follower
+    /// state `F(k)` (`F(k+s) − F(k)`, `F(k+1) − F(k)`, normalised) rather than the states:
+    /// "no change" is then their zero output, which they must beat. `false` for models from
+    /// before.
     #[serde(default)]
     pub residual: bool,
+    /// Whether the lower MLPs (baseline, primitives) predict `L(k+1) − F(k)` rather than
+    /// `L(k+1)`.
+    #[serde(default)]
+    pub residual_lower: bool,
     /// Per joint, the fastest leader speed in the demonstrations, rad/s (empty for models
     /// from before): the host limits a planner's reference speed by a margin over it.
     #[serde(default)]

@@ -384,7 +384,7 @@ impl Model {
     ) -> Result<Box<dyn Planner>, LearnError> {
         let norm = self.manifest.normaliser.clone();
         let n = self.manifest.primitives.len() * config.samples_per_primitive;
-        let residual = self.manifest.residual;
+        let (residual, lower) = (self.manifest.residual, self.manifest.residual_lower);
         Ok(match kind {
             PlannerKind::Baseline => Box::new(
                 BaselinePlanner::new(
@@ -393,7 +393,7 @@ impl Model {
                     norm,
                     self.limits(),
                 )?
-                .with_residual(residual),
+                .with_residual(residual, lower),
             ),
             PlannerKind::Learning => Box::new(
                 LearningPlanner::new(
@@ -402,7 +402,7 @@ impl Model {
                     norm,
                     self.limits(),
                 )?
-                .with_residual(residual),
+                .with_residual(residual, lower),
             ),
             PlannerKind::Sampling => Box::new(
                 SamplingPlanner::sampling(
@@ -413,7 +413,7 @@ impl Model {
                     self.limits(),
                     config.clone(),
                 )?
-                .with_residual(residual),
+                .with_residual(residual, lower),
             ),
             PlannerKind::Replay => {
                 let rows = self.playback_leader().ok_or(LearnError::Config {
@@ -452,7 +452,7 @@ impl Model {
                         self.limits(),
                         config.clone(),
                     )?
-                    .with_residual(residual),
+                    .with_residual(residual, lower),
                 )
             }
         })

@@ -17,6 +17,7 @@ pub struct BaselinePlanner {
     lower_in: Vec<f32>,
     out_norm: Vec<f32>,
     residual: bool,
+    residual_lower: bool,
 }
 
 impl BaselinePlanner {
@@ -40,13 +41,16 @@ impl BaselinePlanner {
             lower_in: vec![0.0; d + horizon * d],
             out_norm: vec![0.0; d],
             residual: false,
+            residual_lower: false,
         })
     }
 
-    /// Residual networks (see [`crate::model::Manifest::residual`]): the upper LSTM predicts
-    /// the changes `F(k+s) − F(k)` and the lower MLP `L(k+1) − F(k)`, in normalised units.
-    pub fn with_residual(mut self, residual: bool) -> Self {
+    /// Residual networks (see [`crate::model::Manifest::residual`] and `residual_lower`):
+    /// the upper LSTM predicts the changes `F(k+s) − F(k)`, the lower MLP (if
+    /// `residual_lower`) `L(k+1) − F(k)`, in normalised units.
+    pub fn with_residual(mut self, residual: bool, residual_lower: bool) -> Self {
         self.residual = residual;
+        self.residual_lower = residual_lower;
         self
     }
 }
@@ -108,7 +112,7 @@ impl Planner for BaselinePlanner {
             super::add_state(plan, f);
         }
         self.lower.forward(&self.lower_in, 1, &mut self.out_norm);
-        if self.residual {
+        if self.residual_lower {
             super::add_state(&mut self.out_norm, &self.lower_in[..d]);
         }
         self.guard

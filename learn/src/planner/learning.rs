@@ -21,6 +21,7 @@ pub struct LearningPlanner {
     proportions: Vec<f32>,
     out_norm: Vec<f32>,
     residual: bool,
+    residual_lower: bool,
 }
 
 impl LearningPlanner {
@@ -62,13 +63,15 @@ impl LearningPlanner {
             out_norm: vec![0.0; d],
             primitives,
             residual: false,
+            residual_lower: false,
         })
     }
 
     /// Residual networks (see [`crate::model::Manifest::residual`]): the upper LSTM's plan
     /// and every primitive's output are changes from the present follower state.
-    pub fn with_residual(mut self, residual: bool) -> Self {
+    pub fn with_residual(mut self, residual: bool, residual_lower: bool) -> Self {
         self.residual = residual;
+        self.residual_lower = residual_lower;
         self
     }
 }
@@ -133,7 +136,7 @@ impl Planner for LearningPlanner {
                 *o += w * v;
             }
         }
-        if self.residual {
+        if self.residual_lower {
             // The proportions sum to 1: the mixture of changes plus F(k).
             super::add_state(&mut self.out_norm, &self.lower_in[..d]);
         }

@@ -73,6 +73,7 @@ pub struct SamplingPlanner {
     last_outcome: WeightOutcome,
     phases: PhaseTimes,
     residual: bool,
+    residual_lower: bool,
 }
 
 impl SamplingPlanner {
@@ -187,6 +188,7 @@ impl SamplingPlanner {
             last_outcome: WeightOutcome::NoFiniteCost,
             phases: PhaseTimes::default(),
             residual: false,
+            residual_lower: false,
             primitives,
             l_to_f,
             norm,
@@ -196,8 +198,9 @@ impl SamplingPlanner {
 
     /// Residual networks (see [`crate::model::Manifest::residual`]): the upper LSTM's plan,
     /// every primitive's `L̂(k+1)` and the L-to-F prediction are changes from `F(k)`.
-    pub fn with_residual(mut self, residual: bool) -> Self {
+    pub fn with_residual(mut self, residual: bool, residual_lower: bool) -> Self {
         self.residual = residual;
+        self.residual_lower = residual_lower;
         self
     }
 
@@ -291,7 +294,7 @@ impl Planner for SamplingPlanner {
             .zip(self.prim_out.chunks_exact_mut(d))
         {
             mlp.forward(&self.lower_in, 1, out);
-            if self.residual {
+            if self.residual_lower {
                 super::add_state(out, &self.lower_in[..d]);
             }
         }

@@ -34,9 +34,11 @@ pub struct TrainConfig {
     /// LSTM training window, model steps; 0: whole episodes from their first tick (the LSTM
     /// is trained from its zero state through the whole task, exactly as it runs).
     pub sequence_length: usize,
-    /// Networks predict changes from the present follower state (see
+    /// The upper LSTM and the L-to-F MLP predict changes from the present follower state (see
     /// [`crate::model::Manifest::residual`]).
     pub residual: bool,
+    /// The lower MLPs (baseline, primitives) predict `L(k+1) − F(k)` instead of `L(k+1)`.
+    pub residual_lower: bool,
     /// Normalisation std floor (1 as in public lab code: channels that barely move stay unscaled).
     pub std_floor: f32,
     /// Std of Gaussian noise added to normalised network inputs during training.
@@ -115,6 +117,7 @@ impl TrainConfig {
             horizon: 1,
             sequence_length: 0,
             residual: true,
+            residual_lower: false,
             std_floor: 1.0,
             input_noise: 0.1,
             validation_fraction: 0.2,

@@ -126,13 +126,14 @@ pub fn mlp_error(
         let width = match kind {
             MlpKind::Lower => {
                 data.lower_batch(chunk, &mut x, &mut y);
-                (1 + data.horizon) * d
+                ((1 + data.horizon) * d, data.residual_lower)
             }
             MlpKind::LToF => {
                 data.ltof_batch(chunk, &mut x, &mut y);
-                2 * d
+                (2 * d, data.residual)
             }
         };
+        let (width, residual) = width;
         let pred = to_vec(net.forward(matrix(x.clone(), chunk.len(), width, device), act))?;
         for r in 0..chunk.len() {
             let base = &x[r * width..r * width + d];
@@ -140,7 +141,7 @@ pub fn mlp_error(
                 &pred[r * d..(r + 1) * d],
                 &y[r * d..(r + 1) * d],
                 base,
-                data.residual,
+                residual,
             );
         }
     }
