@@ -23,7 +23,24 @@ if [ -x scripts/build-boards.sh ]; then
 fi
 
 step "workspace tests"
-cargo test --workspace --locked
+cargo test --workspace --locked --no-fail-fast
+
+# The end-to-end tests (lockstep rig in process and over ptys, the hil-mock process, QEMU, the
+# demo smoke run and its reproduction check) once more with both cores busy: host and rig must
+# not wait on each other, and no verdict may depend on the machine's speed.
+if command -v stress-ng >/dev/null 2>&1; then
+  step "end-to-end tests under load (stress-ng on every core)"
+  stress-ng --cpu "$(nproc)" --timeout 2400s --quiet &
+  hog=$!
+  trap 'kill "$hog" 2>/dev/null || true' EXIT
+  timeout 2400 cargo test --locked --no-fail-fast -p hpm-host \
+    --test lockstep_stall --test rig_e2e --test rig_record --test pty_subprocess --test demo_smoke
+  timeout 1200 cargo test --locked --no-fail-fast -p hpm-tests --test qemu_board
+  kill "$hog" 2>/dev/null || true
+  trap - EXIT
+else
+  echo "check: stress-ng not installed; the under-load step was skipped" >&2
+fi
 
 step "Foxglove live view (hpm-host feature foxglove)"
 cargo clippy -p hpm-host --features foxglove --all-targets --locked -- -D warnings

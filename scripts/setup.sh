@@ -37,3 +37,14 @@ elif [ -n "${CI:-}" ]; then
   echo "setup: CI needs qemu-system-arm for the QEMU board test" >&2
   exit 1
 fi
+
+# stress-ng keeps both cores busy while check.sh runs the end-to-end tests a second time.
+if ! have stress-ng; then
+  if [ "$(id -u)" = 0 ] && have apt-get; then
+    echo "setup: installing stress-ng"
+    apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends stress-ng >/dev/null
+  else
+    echo "setup: stress-ng missing and cannot install it (not root or no apt); the under-load step will skip" >&2
+  fi
+fi

@@ -129,7 +129,9 @@ async fn a_rig_thread_that_ends_mid_episode_is_reported_at_once() {
         took.as_secs_f64() * 1e3
     );
     assert!(
-        matches!(&err, HostError::LostWhileArmed { reason, .. } if reason.contains("closed")),
+        // The transport's end (end of file, or a write into a dropped stream), not a
+        // silence verdict.
+        matches!(&err, HostError::LostWhileArmed { reason, .. } if !reason.contains("no frame")),
         "{err}"
     );
     // Stated bound: the loss is seen when the stream closes, far inside the wall-clock

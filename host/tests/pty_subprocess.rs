@@ -357,7 +357,7 @@ async fn a_killed_rig_process_is_reported_at_once() {
         took.as_secs_f64() * 1e3
     );
     assert!(
-        matches!(err, host::error::HostError::LostWhileArmed { .. }),
+        matches!(&err, host::error::HostError::LostWhileArmed { reason, .. } if !reason.contains("no frame")),
         "{err}"
     );
     // Stated bound: seen when the port fails, far inside the backstop of a hung rig.
