@@ -7,14 +7,19 @@
 //! - [`ServoTask::tick`] runs at the servo rate at a lower priority: the link in,
 //!   `firmware::Controller::servo_tick`, the link out, loop timing, LED and button.
 //! - [`Exchange`] is the only state they share, behind RTIC's priority-ceiling lock.
+//! - The current loop feeds the independent watchdog every period while the servo's
+//!   heartbeat is alive; when the servo has stalled it holds the power stage off (its command
+//!   is stale) and stops feeding, so the chip resets ([`crate::watchdog`]).
 
 use crate::board::{PWM_HZ, SERVO_HZ_DEFAULT};
 use crate::calibration::{Calibration, CalibrationSettings, Outcome};
 use crate::cycle_counter::DwtCycles;
 use crate::gpio::{Button, Led};
+use crate::heartbeat::ServoHeartbeat;
 use crate::link::Link;
 use crate::motor::Esc1Motor;
 use crate::scaling;
+use crate::watchdog::Iwdg;
 use firmware::hardware::{BusVoltage, CurrentSense, Encoder, GateDriver, PhasePwm};
 use firmware::{Controller, CurrentCommand, CurrentFeedback, CurrentLoop, PowerStage};
 use protocol::{Mode, MotorConfig};
@@ -30,6 +35,8 @@ pub enum CalibrationReport {
     AbortedGateFault,
     /// The host asked for power while calibrating: calibration dropped.
     AbortedByCommand,
+    /// The servo task stopped ticking: calibration dropped, power stage off.
+    AbortedServoStalled,
 }
 
 /// What the current loop and the servo exchange (an RTIC shared resource).
@@ -62,6 +69,8 @@ pub struct Exchange {
     pub encoder_reversed: bool,
     /// Latest raw NTC reading, counts.
     pub ntc_raw: u16,
+    /// Current-loop periods since the servo last ticked.
+    pub heartbeat: ServoHeartbeat,
 }
 
 impl Exchange {
@@ -103,6 +112,7 @@ impl Exchange {
             encoder_indexed: false,
             encoder_reversed: false,
             ntc_raw: 0,
+            heartbeat: ServoHeartbeat::new(),
         }
     }
 }
@@ -117,6 +127,7 @@ impl Default for Exchange {
 pub struct CurrentLoopTask {
     /// The motor stage.
     pub motor: Esc1Motor,
+    iwdg: Iwdg,
     current_loop: CurrentLoop,
     motor_config: Option<(MotorConfig, f32)>,
     calibration: Option<Calibration>,
@@ -124,10 +135,11 @@ pub struct CurrentLoopTask {
 }
 
 impl CurrentLoopTask {
-    /// An unconfigured current loop (power stays off) on `motor`.
-    pub fn new(motor: Esc1Motor) -> Self {
+    /// An unconfigured current loop (power stays off) on `motor`, feeding `iwdg`.
+    pub fn new(motor: Esc1Motor, iwdg: Iwdg) -> Self {
         Self {
             motor,
+            iwdg,
             current_loop: CurrentLoop::new(),
             motor_config: None,
             calibration: None,
@@ -144,13 +156,15 @@ impl CurrentLoopTask {
         }
     }
 
-    fn calibration_step(&mut self, x: &mut Exchange) -> CurrentFeedback {
+    fn calibration_step(&mut self, x: &mut Exchange, servo_alive: bool) -> CurrentFeedback {
         let currents = self.motor.phase_currents();
         let bus_voltage = self.motor.bus_voltage();
         let gate_fault = self.motor.fault();
         let limit = self.motor_config.map_or(0.0, |c| c.1);
         let over = currents.iter().any(|i| i.is_nan() || i.abs() > limit);
-        let abort = if x.command.power != PowerStage::Off {
+        let abort = if !servo_alive {
+            Some(CalibrationReport::AbortedServoStalled)
+        } else if x.command.power != PowerStage::Off {
             Some(CalibrationReport::AbortedByCommand)
         } else if over {
             Some(CalibrationReport::AbortedOverCurrent)
@@ -217,11 +231,20 @@ impl CurrentLoopTask {
                 x.calibrating = true;
             }
         }
-        let fb = if self.calibration.is_some() {
-            self.calibration_step(x)
+        let servo_alive = x.heartbeat.period(x.divider);
+        let command = if servo_alive {
+            x.command
         } else {
-            self.current_loop.step(&mut self.motor, &x.command)
+            CurrentCommand::default()
         };
+        let fb = if self.calibration.is_some() {
+            self.calibration_step(x, servo_alive)
+        } else {
+            self.current_loop.step(&mut self.motor, &command)
+        };
+        if servo_alive {
+            self.iwdg.feed();
+        }
         let first = x.ticks_in_period == 0;
         let acc = x.period;
         x.period = CurrentFeedback {
@@ -304,6 +327,7 @@ impl ServoTask {
         } = self;
         link.receive(|bytes| controller.receive(bytes));
         let (feedback, current_cycles, overruns) = exchange.lock(|x| {
+            x.heartbeat.servo_ran();
             let o = x.overruns;
             x.overruns = 0;
             (x.ready, x.current_cycles, o)
@@ -470,6 +494,9 @@ fn log_calibration(r: CalibrationReport, reversed: bool) {
         }
         CalibrationReport::AbortedByCommand => {
             defmt::warn!("calibration aborted: host asked for power")
+        }
+        CalibrationReport::AbortedServoStalled => {
+            defmt::error!("calibration aborted: servo task stalled")
         }
     }
 }

@@ -19,6 +19,7 @@
 //! output routed internally to the ADC.
 
 use crate::board::OFFSET_CALIBRATION_SAMPLES;
+use crate::bounded::wait_until;
 use crate::gpio::{self, Mode, Port, Pull};
 use crate::scaling::{self, OFFSET_PLAUSIBLE};
 use firmware::hardware::{BusVoltage, CurrentSense};
@@ -58,13 +59,28 @@ const fn jsqr(channels: &[u32]) -> u32 {
 pub enum FrontEndError {
     /// A phase's zero-current offset is outside [`OFFSET_PLAUSIBLE`] (phase index).
     OffsetImplausible(u8),
+    /// An ADC's self-calibration (ADCAL) did not finish (ADC number, 1 or 2).
+    CalibrationTimeout(u8),
+    /// An ADC did not become ready after enabling (ADC number).
+    ReadyTimeout(u8),
+    /// No injected sequence finished within [`SAMPLE_POLLS`] polls during the offset
+    /// measurement (TIM1 trigger or ADC not running).
+    NoSamples,
 }
+
+/// Polls of ADCAL / ADRDY. Calibration takes ≈ 116 ADC clocks (3 µs) and enabling a few;
+/// 100 000 polls are over 2 ms at 170 MHz.
+const ADC_POLLS: u32 = 100_000;
+/// Polls for one injected sequence during the offset measurement: a sequence comes every
+/// 50 µs (8500 cycles); 20 000 polls of at least 4 cycles are ≥ 9 periods.
+pub const SAMPLE_POLLS: u32 = 20_000;
 
 /// The two ADCs and three op-amps, with the zero-current offsets measured at boot.
 pub struct AdcCurrentSense {
     adc1: ADC1,
     adc2: ADC2,
     offsets: [f32; 3],
+    startup: Result<(), FrontEndError>,
 }
 
 fn set_sample_time(adc: &stm32g4::stm32g431::adc1::RegisterBlock, channel: u32, smp: u32) {
@@ -81,7 +97,7 @@ fn set_sample_time(adc: &stm32g4::stm32g431::adc1::RegisterBlock, channel: u32, 
     }
 }
 
-fn power_up(adc: &stm32g4::stm32g431::adc1::RegisterBlock) {
+fn power_up(adc: &stm32g4::stm32g431::adc1::RegisterBlock, n: u8) -> Result<(), FrontEndError> {
     // SAFETY: RM0440 §21.4.6–9 sequence: leave deep power-down, regulator on (20 µs),
     // single-ended calibration, enable.
     unsafe {
@@ -89,12 +105,15 @@ fn power_up(adc: &stm32g4::stm32g431::adc1::RegisterBlock) {
         adc.cr().write(|w| w.bits(CR_ADVREGEN));
         cortex_m::asm::delay(170 * 25);
         adc.cr().write(|w| w.bits(CR_ADVREGEN | CR_ADCAL));
-        while adc.cr().read().bits() & CR_ADCAL != 0 {}
+        wait_until(ADC_POLLS, || adc.cr().read().bits() & CR_ADCAL == 0)
+            .map_err(|_| FrontEndError::CalibrationTimeout(n))?;
         cortex_m::asm::delay(170);
         adc.isr().write(|w| w.bits(ISR_ADRDY));
         adc.cr().write(|w| w.bits(CR_ADVREGEN | CR_ADEN));
-        while adc.isr().read().bits() & ISR_ADRDY == 0 {}
+        wait_until(ADC_POLLS, || adc.isr().read().bits() & ISR_ADRDY != 0)
+            .map_err(|_| FrontEndError::ReadyTimeout(n))?;
     }
+    Ok(())
 }
 
 impl AdcCurrentSense {
@@ -132,8 +151,7 @@ impl AdcCurrentSense {
             opamp.opamp2_csr().write(|w| w.bits(OPAMP_CSR | OPAMP_EN));
             opamp.opamp3_csr().write(|w| w.bits(OPAMP_CSR | OPAMP_EN));
         }
-        power_up(&adc1);
-        power_up(&adc2);
+        let startup = power_up(&adc1, 1).and(power_up(&adc2, 2));
         set_sample_time(&adc1, 13, SMP_6_5);
         set_sample_time(&adc1, 1, SMP_24_5);
         set_sample_time(&adc1, 5, SMP_24_5);
@@ -151,15 +169,19 @@ impl AdcCurrentSense {
             adc1,
             adc2,
             offsets: [2048.0; 3],
+            startup,
         }
     }
 
     /// Averages [`OFFSET_CALIBRATION_SAMPLES`] injected sequences (blocking, interrupts not yet
-    /// enabled, power stage off) into the zero-current offsets, and checks them.
+    /// enabled, power stage off) into the zero-current offsets, and checks them. Fails at
+    /// once if an ADC did not start, and when a sequence does not arrive in time.
     pub fn calibrate_offsets(&mut self) -> Result<[f32; 3], FrontEndError> {
+        self.startup?;
         let mut sums = [0u32; 3];
         for _ in 0..OFFSET_CALIBRATION_SAMPLES {
-            while !self.sequence_done() {}
+            wait_until(SAMPLE_POLLS, || self.sequence_done())
+                .map_err(|_| FrontEndError::NoSamples)?;
             self.acknowledge();
             let raw = self.raw_currents();
             for (sum, r) in sums.iter_mut().zip(raw) {

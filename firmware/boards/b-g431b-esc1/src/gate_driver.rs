@@ -1,7 +1,7 @@
 //! Power-stage fault sensing. The L6387ED drivers have no fault output on this board, so the
 //! "gate driver fault" the control core sees is the board's own protection: over-temperature
-//! on the NTC (debounced, with hysteresis) or a current-sense front end whose offsets were
-//! implausible at boot.
+//! on the NTC (debounced, with hysteresis) or a start-up check that failed (implausible
+//! current-sense offsets, an ADC, clock or watchdog set-up that timed out).
 
 use crate::board::{OVER_TEMPERATURE_C, OVER_TEMPERATURE_SAMPLES};
 use crate::scaling;
@@ -12,7 +12,7 @@ pub struct PowerStageMonitor {
     clear_raw: u16,
     above: u16,
     over_temperature: bool,
-    front_end_broken: bool,
+    start_up_failed: bool,
 }
 
 impl PowerStageMonitor {
@@ -23,13 +23,14 @@ impl PowerStageMonitor {
             clear_raw: scaling::ntc_raw_at(OVER_TEMPERATURE_C - 10.0),
             above: 0,
             over_temperature: false,
-            front_end_broken: false,
+            start_up_failed: false,
         }
     }
 
-    /// Marks the current-sense front end unusable (reported as a fault for good).
-    pub fn set_front_end_broken(&mut self) {
-        self.front_end_broken = true;
+    /// Marks the board unusable after a failed start-up check (reported as a fault until
+    /// reset).
+    pub fn set_start_up_failed(&mut self) {
+        self.start_up_failed = true;
     }
 
     /// Feeds one NTC reading (counts); returns whether the stage is faulted.
@@ -48,7 +49,7 @@ impl PowerStageMonitor {
                 self.over_temperature = false;
             }
         }
-        self.over_temperature || self.front_end_broken
+        self.over_temperature || self.start_up_failed
     }
 
     /// Whether the over-temperature condition is active.
@@ -89,7 +90,7 @@ mod tests {
         // A single noisy sample does not trip.
         assert!(!m.update(hot));
         assert!(!m.update(cool));
-        m.set_front_end_broken();
+        m.set_start_up_failed();
         assert!(m.update(cool));
     }
 }

@@ -14,12 +14,15 @@
 #![deny(missing_docs)]
 
 pub mod board;
+pub mod bounded;
 pub mod calibration;
 #[cfg(target_arch = "arm")]
 pub mod control;
 pub mod gate_driver;
+pub mod heartbeat;
 pub mod ring;
 pub mod scaling;
+pub mod watchdog;
 
 #[cfg(target_arch = "arm")]
 pub mod ccm;
@@ -32,6 +35,8 @@ pub mod cycle_counter;
 #[cfg(target_arch = "arm")]
 pub mod encoder;
 #[cfg(target_arch = "arm")]
+pub mod fail_safe;
+#[cfg(target_arch = "arm")]
 pub mod gpio;
 #[cfg(target_arch = "arm")]
 pub mod link;
@@ -39,3 +44,5 @@ pub mod link;
 pub mod motor;
 #[cfg(target_arch = "arm")]
 pub mod pwm;
+#[cfg(target_arch = "arm")]
+pub mod reset_cause;

@@ -9,11 +9,59 @@
 //! The servo interrupt is pended by the current loop every `current_loop_hz / servo_hz`
 //! periods, so the two rates stay locked to the PWM exactly as `firmware::Board` models them.
 //! See the crate docs (`src/lib.rs`) for why RTIC 2, and docs/flashing.md for bring-up.
+//!
+//! Fault handlers (HardFault, NMI, unexpected interrupts, panic) call
+//! `g431::fail_safe::power_stage_off` before anything else, log, and spin with interrupts
+//! masked: the current loop stops feeding the independent watchdog, which resets the chip
+//! within ≈ 2 ms (`g431::watchdog`). A fault before the watchdog starts (end of `init`) spins
+//! with the power stage off until a reset.
 #![no_std]
 #![no_main]
 
+use cortex_m_rt::{exception, ExceptionFrame};
 use defmt_rtt as _;
-use panic_probe as _;
+use g431::fail_safe::power_stage_off;
+
+/// Spins until the watchdog resets the chip (interrupts stay masked).
+fn wait_for_reset() -> ! {
+    loop {
+        cortex_m::asm::nop();
+    }
+}
+
+/// A panic anywhere: power stage off first, then the message.
+#[panic_handler]
+fn panic(info: &core::panic::PanicInfo) -> ! {
+    power_stage_off();
+    defmt::error!("panic, power stage off: {}", defmt::Display2Format(info));
+    wait_for_reset()
+}
+
+/// A hard fault (or an escalated memory, bus or usage fault).
+#[exception]
+unsafe fn HardFault(frame: &ExceptionFrame) -> ! {
+    power_stage_off();
+    defmt::error!("HardFault at pc {=u32:#010x}, power stage off", frame.pc());
+    wait_for_reset()
+}
+
+/// NMI: the clock security system saw the crystal fail (TIM1's break has already cleared
+/// MOE in hardware), or a flash double-ECC error.
+#[exception]
+unsafe fn NonMaskableInt() {
+    power_stage_off();
+    g431::clocks::acknowledge_clock_failure();
+    defmt::error!("NMI (crystal failure or flash ECC error), power stage off");
+    wait_for_reset()
+}
+
+/// An interrupt with no handler.
+#[exception]
+unsafe fn DefaultHandler(irqn: i16) {
+    power_stage_off();
+    defmt::error!("unexpected interrupt {}, power stage off", irqn);
+    wait_for_reset()
+}
 
 /// Parses a decimal `u8` at compile time (for version numbers and the board id).
 const fn parse_u8(s: &str) -> u8 {
@@ -56,7 +104,8 @@ mod app {
     use g431::link::{Link, RX_LEN, TX_LEN};
     use g431::motor::Esc1Motor;
     use g431::pwm::Tim1Pwm;
-    use g431::{ccm, clocks};
+    use g431::watchdog::{self, Iwdg};
+    use g431::{ccm, clocks, fail_safe, reset_cause};
     use stm32g4::stm32g431::Interrupt;
 
     #[shared]
@@ -75,30 +124,35 @@ mod app {
         ccm::load();
         let mut core = cx.core;
         let dp = cx.device;
-        let source = clocks::init(&dp.RCC, &dp.PWR, &dp.FLASH);
-        // Keep the debug port alive in WFI (idle) so probe-rs can read RTT.
-        // SAFETY: DBGMCU_CR bit 0 = DBG_SLEEP.
-        dp.DBGMCU
-            .cr()
-            .modify(|r, w| unsafe { w.bits(r.bits() | 1) });
+        let reset = reset_cause::take(&dp.RCC);
+        fail_safe::freeze_on_debug_halt(&dp.DBGMCU);
+        let clock = clocks::init(&dp.RCC, &dp.PWR, &dp.FLASH);
+        fail_safe::lock_faults_to_break(&dp.SYSCFG);
         gpio::enable_clocks(&dp.RCC);
         let _cycles = DwtCycles::new(&mut core.DCB, &mut core.DWT);
+        let mut monitor = PowerStageMonitor::new();
         defmt::info!(
-            "B-G431B-ESC1 board {} firmware {}.{}.{}, clock from {}, {} bytes of code in CCM",
+            "B-G431B-ESC1 board {} firmware {}.{}.{}, reset by {}, {} bytes of code in CCM",
             BOARD_ID,
             FIRMWARE_VERSION[0],
             FIRMWARE_VERSION[1],
             FIRMWARE_VERSION[2],
-            source,
+            reset,
             ccm::size()
         );
+        match clock {
+            Ok(source) => defmt::info!("clock from {}", source),
+            Err(e) => {
+                defmt::error!("clock start-up failed: {}; power stage stays off", e);
+                monitor.set_start_up_failed();
+            }
+        }
 
         let led = Led::configure();
         let button = Button::configure();
         let pwm = Tim1Pwm::new(dp.TIM1, &dp.RCC);
         let mut sense =
             AdcCurrentSense::new(dp.ADC1, dp.ADC2, &dp.ADC12_COMMON, &dp.OPAMP, &dp.RCC);
-        let mut monitor = PowerStageMonitor::new();
         match sense.calibrate_offsets() {
             Ok(o) => defmt::info!("current-sense offsets {} {} {} counts", o[0], o[1], o[2]),
             Err(e) => {
@@ -110,7 +164,7 @@ mod app {
                     o[1],
                     o[2]
                 );
-                monitor.set_front_end_broken();
+                monitor.set_start_up_failed();
             }
         }
         let encoder = AbzEncoder::new(dp.TIM4, &dp.RCC, ENCODER_REVERSED);
@@ -129,6 +183,19 @@ mod app {
             current_loop_hz: PWM_HZ,
             firmware_version: FIRMWARE_VERSION,
         });
+        // Last: from here on the current loop must feed it every period.
+        let (iwdg, started) = Iwdg::start(dp.IWDG);
+        match started {
+            Ok(()) => defmt::info!(
+                "watchdog {}..{} µs",
+                watchdog::TIMEOUT_US_MIN,
+                watchdog::TIMEOUT_US_MAX
+            ),
+            Err(_) => {
+                defmt::error!("watchdog set-up timed out; power stage stays off");
+                monitor.set_start_up_failed();
+            }
+        }
         sense.listen();
         let motor = Esc1Motor {
             pwm,
@@ -141,7 +208,7 @@ mod app {
                 exchange: Exchange::new(),
             },
             Local {
-                current: CurrentLoopTask::new(motor),
+                current: CurrentLoopTask::new(motor, iwdg),
                 servo: ServoTask::new(controller, link, led, button),
             },
         )

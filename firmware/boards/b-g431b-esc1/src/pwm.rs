@@ -8,6 +8,11 @@
 //!   period, just before the top; TRGO2 = OC4REF starts the ADCs' injected sequences there.
 //! - Idle state (MOE = 0, OSSI = 1, OISx = OISxN = 0): every switch off, driven, not floating.
 //! - Brake: OC1..3 forced inactive with MOE = 1 → all low sides on (windings shorted).
+//! - Break (BKE = 1, active high, RM0440 Rev 4 §28.3.16): only the system break sources are
+//!   connected (the BKIN pin and the comparator inputs are off in TIMx_AF1): a core LOCKUP,
+//!   a flash double-ECC error ([`crate::fail_safe::lock_faults_to_break`]) and the clock
+//!   security system's failure event clear MOE in hardware. There is no comparator
+//!   over-current trip yet: see docs/flashing.md.
 
 use crate::board::{
     dead_time_dtg, ADC_TRIGGER_LEAD_TICKS, DEAD_TIME_NS, DUTY_MAX, SYSCLK_HZ, TIM1_ARR,
@@ -26,7 +31,11 @@ const OCM_FORCE_INACTIVE: u32 = 0b0100;
 const OCPE: u32 = 1 << 3;
 const BDTR_OSSI: u32 = 1 << 10;
 const BDTR_OSSR: u32 = 1 << 11;
+const BDTR_BKE: u32 = 1 << 12;
+const BDTR_BKP: u32 = 1 << 13;
 const BDTR_MOE: u32 = 1 << 15;
+/// TIMx_AF1.BKINE (reset value 1): the BKIN pin feeds the break input.
+const AF1_BKINE: u32 = 1 << 0;
 const CR2_MMS2_OC4REF: u32 = 0b0111 << 20;
 const EGR_UG: u32 = 1;
 
@@ -77,7 +86,11 @@ impl Tim1Pwm {
                 w.bits((1 << 0) | (1 << 2) | (1 << 4) | (1 << 6) | (1 << 8) | (1 << 10))
             });
             let dtg = dead_time_dtg(DEAD_TIME_NS, SYSCLK_HZ) as u32;
-            tim.bdtr().write(|w| w.bits(dtg | BDTR_OSSI | BDTR_OSSR));
+            // Break sources: the system break only (BKIN pin off; comparators are off at
+            // reset). BKP = 1 so that the disconnected sources (low) never trip it.
+            tim.af1().modify(|r, w| w.bits(r.bits() & !AF1_BKINE));
+            tim.bdtr()
+                .write(|w| w.bits(dtg | BDTR_OSSI | BDTR_OSSR | BDTR_BKE | BDTR_BKP));
             // Idle levels 0 (OISx = OISxN = 0); TRGO2 = OC4REF.
             tim.cr2().write(|w| w.bits(CR2_MMS2_OC4REF));
             tim.egr().write(|w| w.bits(EGR_UG));
