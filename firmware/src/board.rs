@@ -1,24 +1,23 @@
 //! Glue for simulations: `J` motor stages, their current loops and one [`Controller`],
 //! stepped together one current-loop period at a time.
 //!
-//! [`Board::tick`] runs every joint's [`CurrentLoop::step`] once and, every
-//! `current_loop_hz / servo_hz`-th call, [`Controller::servo_tick`] on the feedback of the
-//! period just ended. Flags the servo must not miss (voltage limit, gate fault, non-finite
-//! inputs, an encoder error) are OR-ed over the whole servo period; the values are the
-//! latest. A real board does the same split across two interrupt priorities.
+//! [`Board::tick`] runs every joint's [`JointStage::step`] (the current loop, folding the
+//! feedback over the servo period) once and, every `current_loop_hz / servo_hz`-th call,
+//! [`Controller::servo_tick`] on the feedback of the period just ended. A real board does the
+//! same split across two interrupt priorities, with the same [`JointStage`].
 
 use crate::controller::{BoardIdentity, Controller};
 use crate::current_loop::{CurrentCommand, CurrentFeedback, CurrentLoop};
 use crate::hardware::{CycleCounter, MotorHardware};
+use crate::joint_stage::JointStage;
 
 /// `J` joints' hardware, current loops and their controller.
 pub struct Board<H: MotorHardware, const J: usize> {
     hardware: [H; J],
-    loops: [CurrentLoop; J],
+    stages: [JointStage; J],
     controller: Controller,
     commands: [CurrentCommand; J],
     period: [CurrentFeedback; J],
-    last_feedback: [CurrentFeedback; J],
     ticks_in_period: u32,
     ticks: u64,
     applied_generation: u32,
@@ -33,11 +32,10 @@ impl<H: MotorHardware, const J: usize> Board<H, J> {
         };
         Self {
             hardware,
-            loops: core::array::from_fn(|_| CurrentLoop::new()),
+            stages: core::array::from_fn(|_| JointStage::new()),
             controller: Controller::new(identity),
             commands: [CurrentCommand::default(); J],
             period: [CurrentFeedback::default(); J],
-            last_feedback: [CurrentFeedback::default(); J],
             ticks_in_period: 0,
             ticks: 0,
             applied_generation: 0,
@@ -58,29 +56,21 @@ impl<H: MotorHardware, const J: usize> Board<H, J> {
     fn step<C: CycleCounter>(&mut self, clock: Option<&C>) {
         self.apply_configuration();
         let start = clock.map_or(0, |c| c.cycles());
-        for j in 0..J {
-            let fb = self.loops[j].step(&mut self.hardware[j], &self.commands[j]);
-            self.last_feedback[j] = fb;
-            let acc = &mut self.period[j];
-            let first = self.ticks_in_period == 0;
-            *acc = CurrentFeedback {
-                rotor: if first || acc.rotor.is_ok() {
-                    fb.rotor
-                } else {
-                    acc.rotor
-                },
-                voltage_limited: fb.voltage_limited || (!first && acc.voltage_limited),
-                over_current: fb.over_current || (!first && acc.over_current),
-                gate_fault: fb.gate_fault || (!first && acc.gate_fault),
-                non_finite: fb.non_finite || (!first && acc.non_finite),
-                ..fb
-            };
+        for (stage, (hw, cmd)) in self
+            .stages
+            .iter_mut()
+            .zip(self.hardware.iter_mut().zip(&self.commands))
+        {
+            stage.step(hw, cmd);
         }
         let current_cycles = clock.map_or(0, |c| c.cycles().wrapping_sub(start));
         self.ticks = self.ticks.wrapping_add(1);
         self.ticks_in_period += 1;
         let servo_cycles = if self.ticks_in_period >= self.divider() {
             self.ticks_in_period = 0;
+            for (fb, stage) in self.period.iter_mut().zip(&mut self.stages) {
+                *fb = stage.end_period();
+            }
             let start = clock.map_or(0, |c| c.cycles());
             self.controller.servo_tick(&self.period, &mut self.commands);
             clock.map_or(0, |c| c.cycles().wrapping_sub(start))
@@ -106,10 +96,11 @@ impl<H: MotorHardware, const J: usize> Board<H, J> {
             return;
         }
         let loop_hz = self.controller.identity().current_loop_hz as f32;
-        for (j, current_loop) in self.loops.iter_mut().enumerate() {
+        for (j, stage) in self.stages.iter_mut().enumerate() {
             if let Some((motor, current_max)) = self.controller.motor_config(j) {
-                current_loop.configure(&motor, current_max, loop_hz);
+                stage.configure(&motor, current_max, loop_hz);
             }
+            stage.end_period();
         }
         self.applied_generation = generation;
         self.ticks_in_period = 0;
@@ -147,12 +138,12 @@ impl<H: MotorHardware, const J: usize> Board<H, J> {
 
     /// Joint `i`'s current loop.
     pub fn current_loop(&self, i: usize) -> Option<&CurrentLoop> {
-        self.loops.get(i)
+        self.stages.get(i).map(JointStage::current_loop)
     }
 
     /// Joint `i`'s feedback from the latest current-loop period.
     pub fn last_feedback(&self, i: usize) -> Option<&CurrentFeedback> {
-        self.last_feedback.get(i)
+        self.stages.get(i).map(JointStage::last_feedback)
     }
 
     /// Joint `i`'s command from the latest servo tick.

@@ -21,10 +21,25 @@ use crate::foc::{
 use crate::hardware::{EncoderError, MotorHardware};
 use crate::math::{sin_cos, wrap_once};
 
-/// Fraction of the space-vector voltage circle the loop may use. The 5 % left over keeps
-/// every low-side switch on for at least 2.5 % of each period, so low-side shunts (as on a
-/// B-G431B-ESC1) can always be sampled.
+/// Fraction of the space-vector voltage circle the loop uses at most, whatever the stage. The
+/// 5 % left over keeps every low-side switch on for at least 2.5 % of each period; a stage
+/// that needs more says so with a lower [`PhasePwm::DUTY_MAX`](crate::hardware::PhasePwm).
 pub const MODULATION_LIMIT: f32 = 0.95;
+
+/// The fraction of the voltage circle (radius `Vbus/√3`) usable on a stage whose largest duty
+/// is `duty_max`: centred SVPWM puts the duties of a vector of modulation `m` within
+/// `0.5 ± m/2`, so `m = 2·duty_max − 1`, capped at [`MODULATION_LIMIT`] (and at 0 for a
+/// nonsensical `duty_max` below one half).
+pub const fn modulation_limit(duty_max: f32) -> f32 {
+    let m = 2.0 * duty_max - 1.0;
+    if m > MODULATION_LIMIT {
+        MODULATION_LIMIT
+    } else if m > 0.0 {
+        m
+    } else {
+        0.0
+    }
+}
 
 /// Below this bus voltage, V, the loop does not drive (duties would be meaningless).
 pub const MIN_DRIVE_BUS_VOLTAGE: f32 = 1.0;
@@ -87,7 +102,9 @@ pub struct CurrentFeedback {
     pub iq: f32,
     /// Measured DC bus voltage, V.
     pub bus_voltage: f32,
-    /// The PI output had to be scaled onto the voltage circle this period.
+    /// The PI output had to be scaled onto the voltage circle this period: the circle of the
+    /// stage's own duty limit ([`modulation_limit`] of `PhasePwm::DUTY_MAX`), so a duty the
+    /// board would have to clip always shows here.
     pub voltage_limited: bool,
     /// Latched fast trip: some |phase current| exceeded `current_max`, and the PWM was
     /// disabled in that very period. Cleared only by a command with power Off.
@@ -99,19 +116,24 @@ pub struct CurrentFeedback {
     pub non_finite: bool,
 }
 
-impl Default for CurrentFeedback {
+impl CurrentFeedback {
     /// The feedback before any period ran: no encoder reading yet, nothing measured.
+    pub const EMPTY: Self = Self {
+        rotor: Err(EncoderError::NoResponse),
+        id: 0.0,
+        iq: 0.0,
+        bus_voltage: 0.0,
+        voltage_limited: false,
+        over_current: false,
+        gate_fault: false,
+        non_finite: false,
+    };
+}
+
+impl Default for CurrentFeedback {
+    /// [`CurrentFeedback::EMPTY`].
     fn default() -> Self {
-        Self {
-            rotor: Err(EncoderError::NoResponse),
-            id: 0.0,
-            iq: 0.0,
-            bus_voltage: 0.0,
-            voltage_limited: false,
-            over_current: false,
-            gate_fault: false,
-            non_finite: false,
-        }
+        Self::EMPTY
     }
 }
 
@@ -196,7 +218,8 @@ impl CurrentLoop {
     /// A configuration with a non-finite or non-positive R, L, ωc, `current_max` or
     /// `loop_hz`, a non-finite or negative torque constant, or zero pole pairs, leaves the
     /// loop unconfigured (power stage held off).
-    /// The PI states are cleared; a latched over-current trip stays latched.
+    /// The PI states are cleared; a latched over-current trip stays latched; the turn count
+    /// is kept (the rotor did not move because the configuration changed).
     pub fn configure(&mut self, motor: &MotorConfig, current_max: f32, loop_hz: f32) {
         let positive = |x: f32| x.is_finite() && x > 0.0;
         let valid = motor.pole_pairs >= 1
@@ -246,6 +269,10 @@ impl CurrentLoop {
     /// is above [`MIN_DRIVE_BUS_VOLTAGE`]; otherwise it is disabled (or braked, when Brake is
     /// asked and neither an unconfigured loop nor a trip forbids it), and the PI states are
     /// cleared.
+    ///
+    /// Always inlined: a board places its current-loop interrupt in fast RAM (the
+    /// B-G431B-ESC1's CCM SRAM), and the step must land there with it, not in flash.
+    #[inline(always)]
     pub fn step<H: MotorHardware>(&mut self, hw: &mut H, cmd: &CurrentCommand) -> CurrentFeedback {
         // 1. Phase currents and the fast over-current trip, before anything else.
         let currents = hw.phase_currents();
@@ -270,18 +297,8 @@ impl CurrentLoop {
             && ic.is_finite()
             && bus_voltage.is_finite()
             && cmd.iq_ref.is_finite());
-        let rotor = match encoder {
-            Ok(angle) if angle.is_finite() => Ok(self.unwrap(wrap_once(angle))),
-            Ok(_) => {
-                non_finite = true;
-                self.previous_valid = false;
-                Err(EncoderError::BadData)
-            }
-            Err(e) => {
-                self.previous_valid = false;
-                Err(e)
-            }
-        };
+        let (rotor, bad_angle) = self.track(encoder);
+        non_finite |= bad_angle;
         let mut electrical = 0.0;
         if let Ok(position) = rotor {
             electrical = self.pole_pairs * position.angle + self.encoder_offset;
@@ -300,7 +317,7 @@ impl CurrentLoop {
             && bus_voltage >= MIN_DRIVE_BUS_VOLTAGE;
         let mut voltage_limited = false;
         if cmd.power == PowerStage::Drive && may_drive {
-            let v_max = voltage_circle_radius(bus_voltage, MODULATION_LIMIT);
+            let v_max = voltage_circle_radius(bus_voltage, modulation_limit(H::DUTY_MAX));
             let error = Dq {
                 d: -measured.d,
                 q: cmd.iq_ref - measured.q,
@@ -357,6 +374,46 @@ impl CurrentLoop {
         hw.disable();
     }
 
+    /// Follows the rotor through one encoder `reading` (rad, single turn) without driving:
+    /// unwraps it into the multi-turn position (as [`CurrentLoop::step`] does) and returns it,
+    /// or the error (a non-finite angle is [`EncoderError::BadData`]). For code that moves the
+    /// rotor itself (an encoder calibration) so that the turn count stays right meanwhile.
+    #[inline(always)]
+    pub fn track_rotor(
+        &mut self,
+        reading: Result<f32, EncoderError>,
+    ) -> Result<MotorPosition, EncoderError> {
+        self.track(reading).0
+    }
+
+    /// [`CurrentLoop::track_rotor`], also saying whether the reading was a non-finite angle.
+    #[inline(always)]
+    fn track(
+        &mut self,
+        reading: Result<f32, EncoderError>,
+    ) -> (Result<MotorPosition, EncoderError>, bool) {
+        match reading {
+            Ok(angle) if angle.is_finite() => (Ok(self.unwrap(wrap_once(angle))), false),
+            Ok(_) => {
+                self.previous_valid = false;
+                (Err(EncoderError::BadData), true)
+            }
+            Err(e) => {
+                self.previous_valid = false;
+                (Err(e), false)
+            }
+        }
+    }
+
+    /// Forgets the turn count: the next valid encoder reading counts as turn 0 (after the
+    /// encoder's counting direction was reversed, when the old count means nothing).
+    pub fn restart_turns(&mut self) {
+        self.has_angle = false;
+        self.previous_valid = false;
+        self.turns = 0;
+        self.electrical_speed = 0.0;
+    }
+
     /// Unwraps a valid single-turn `angle` (rad, `0.0..TAU`) into a multi-turn position,
     /// assuming the rotor moved less than half a turn since the last valid reading, and
     /// updates the speed estimate when the previous period's reading was valid too.
@@ -390,87 +447,7 @@ impl CurrentLoop {
 mod tests {
     extern crate std;
     use super::*;
-    use crate::hardware::{BusVoltage, CurrentSense, Encoder, GateDriver, PhasePwm};
-
-    /// Hardware whose readings the test sets directly.
-    struct Scripted {
-        currents: [f32; 3],
-        bus: f32,
-        angle: Result<f32, EncoderError>,
-        fault: bool,
-        duties: [f32; 3],
-        enabled: bool,
-        braking: bool,
-    }
-
-    impl Scripted {
-        fn new() -> Self {
-            Self {
-                currents: [0.0; 3],
-                bus: 24.0,
-                angle: Ok(0.0),
-                fault: false,
-                duties: [0.5; 3],
-                enabled: false,
-                braking: false,
-            }
-        }
-    }
-
-    impl PhasePwm for Scripted {
-        fn set_duties(&mut self, duties: [f32; 3]) {
-            self.duties = duties;
-        }
-        fn enable(&mut self) {
-            self.enabled = true;
-            self.braking = false;
-        }
-        fn disable(&mut self) {
-            self.enabled = false;
-            self.braking = false;
-        }
-        fn brake(&mut self) {
-            self.enabled = false;
-            self.braking = true;
-        }
-        fn is_enabled(&self) -> bool {
-            self.enabled
-        }
-    }
-    impl CurrentSense for Scripted {
-        fn phase_currents(&mut self) -> [f32; 3] {
-            self.currents
-        }
-    }
-    impl BusVoltage for Scripted {
-        fn bus_voltage(&mut self) -> f32 {
-            self.bus
-        }
-    }
-    impl Encoder for Scripted {
-        fn angle(&mut self) -> Result<f32, EncoderError> {
-            self.angle
-        }
-    }
-    impl GateDriver for Scripted {
-        fn fault(&mut self) -> bool {
-            self.fault
-        }
-    }
-
-    fn motor() -> MotorConfig {
-        MotorConfig {
-            pole_pairs: 7,
-            resistance: 0.5,
-            inductance: 3e-4,
-            torque_constant: 0.08,
-            gear_ratio: 1.0,
-            direction: 1,
-            encoder_offset: 0.3,
-            joint_offset: 0.0,
-            current_bandwidth: 6000.0,
-        }
-    }
+    use crate::scripted::{motor, Scripted};
 
     const DRIVE: CurrentCommand = CurrentCommand {
         iq_ref: 1.0,
@@ -629,5 +606,115 @@ mod tests {
         let feedback = current_loop.step(&mut hw, &cmd);
         assert!(feedback.voltage_limited);
         assert!(hw.duties.iter().all(|d| (0.0..=1.0).contains(d)));
+    }
+
+    #[test]
+    fn modulation_limit_follows_the_stage_duty_limit() {
+        assert_eq!(modulation_limit(1.0), MODULATION_LIMIT);
+        assert!((modulation_limit(0.94) - 0.88).abs() < 1e-6);
+        assert_eq!(modulation_limit(0.4), 0.0);
+    }
+
+    /// A q-voltage demand of modulation 0.91 (between a 0.94-duty stage's 0.88 and the core's
+    /// 0.95): the B-G431B-ESC1 used to clip it silently in its PWM driver.
+    #[test]
+    fn a_demand_beyond_the_stage_duty_limit_is_limited_and_reported() {
+        let bus = 24.0_f32;
+        // First period: the PI output is Kp·iq_ref = L·ωc·iq_ref (no integral, no speed).
+        let kp = motor().inductance * motor().current_bandwidth;
+        let wanted = 0.91 * bus / 3.0_f32.sqrt();
+        let cmd = CurrentCommand {
+            iq_ref: wanted / kp,
+            power: PowerStage::Drive,
+        };
+        let mut limited_stage = Scripted::<940>::with_duty_limit();
+        let mut full_stage = Scripted::new();
+        let mut worst = 0.0_f32;
+        for k in 0..64 {
+            let angle = k as f32 * TAU / 64.0;
+            limited_stage.angle = Ok(angle);
+            full_stage.angle = Ok(angle);
+            let mut a = CurrentLoop::new();
+            a.configure(&motor(), 10.0, 20_000.0);
+            let fb = a.step(&mut limited_stage, &cmd);
+            assert!(
+                fb.voltage_limited,
+                "angle {angle}: clipping must be reported"
+            );
+            for d in limited_stage.duties {
+                worst = worst.max(d).max(1.0 - d);
+            }
+            let mut b = CurrentLoop::new();
+            b.configure(&motor(), 10.0, 20_000.0);
+            let fb = b.step(&mut full_stage, &cmd);
+            assert!(
+                !fb.voltage_limited,
+                "angle {angle}: within 0.95 on a full stage"
+            );
+        }
+        std::println!(
+            "0.94-duty stage, modulation-0.91 demand: duties within {worst:.5} of the rails"
+        );
+        assert!(worst <= 0.94 + 1e-5, "{worst}");
+    }
+
+    #[test]
+    fn duties_never_exceed_the_stage_limit_on_any_demand() {
+        let mut hw = Scripted::<940>::with_duty_limit();
+        hw.bus = 12.0;
+        let mut worst = 0.0_f32;
+        let mut limited = 0;
+        let mut current_loop = CurrentLoop::new();
+        current_loop.configure(&motor(), 100.0, 20_000.0);
+        for k in 0..500 {
+            hw.angle = Ok((k as f32 * 0.37).rem_euclid(TAU));
+            let cmd = CurrentCommand {
+                iq_ref: if k % 2 == 0 { 80.0 } else { -80.0 },
+                power: PowerStage::Drive,
+            };
+            if current_loop.step(&mut hw, &cmd).voltage_limited {
+                limited += 1;
+            }
+            for d in hw.duties {
+                worst = worst.max(d).max(1.0 - d);
+            }
+        }
+        std::println!(
+            "80 A demands at 12 V, rotor jumping: {limited}/500 limited, duties within {worst:.5}"
+        );
+        assert!(limited > 400, "{limited}");
+        assert!(worst <= 0.94 + 1e-5, "{worst}");
+    }
+
+    #[test]
+    fn turn_count_survives_configure_and_tracking() {
+        let mut hw = Scripted::new();
+        let mut current_loop = CurrentLoop::new();
+        let off = CurrentCommand::default();
+        let mut total = 0.0_f32;
+        for _ in 0..40 {
+            total += 0.5;
+            hw.angle = Ok(total.rem_euclid(TAU));
+            current_loop.step(&mut hw, &off);
+        }
+        current_loop.configure(&motor(), 10.0, 20_000.0);
+        // Moved by something else (a calibration) while the loop only tracks.
+        for _ in 0..20 {
+            total += 0.5;
+            let p = current_loop.track_rotor(Ok(total.rem_euclid(TAU)));
+            assert!((p.expect("valid").radians() - total).abs() < 1e-3);
+        }
+        current_loop.configure(&motor(), 10.0, 20_000.0);
+        hw.angle = Ok(total.rem_euclid(TAU));
+        let p = current_loop.step(&mut hw, &off).rotor.expect("valid");
+        std::println!(
+            "after 2 configures: {} turns + {:.3} rad vs {total:.3} rad",
+            p.turns,
+            p.angle
+        );
+        assert!(p.turns >= 4 && (p.radians() - total).abs() < 1e-3);
+        current_loop.restart_turns();
+        let p = current_loop.step(&mut hw, &off).rotor.expect("valid");
+        assert_eq!(p.turns, 0);
     }
 }

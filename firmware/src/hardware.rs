@@ -9,8 +9,15 @@
 
 /// A three-phase inverter driven by centre-aligned PWM.
 pub trait PhasePwm {
-    /// Sets the three phase duties, each in `0.0..=1.0` (fraction of the period the high-side
-    /// switch is on). The three are latched together at the next PWM period.
+    /// The largest duty the inverter can be given, fraction of the period (`0.5..=1.0`). A
+    /// stage with low-side shunts needs the low side on for a while each period, so its
+    /// limit is below 1. The current loop limits its voltage vector so that no duty exceeds
+    /// it (see [`crate::current_loop::modulation_limit`]) and reports that as
+    /// `voltage_limited`: a board must never have to clip a duty itself.
+    const DUTY_MAX: f32 = 1.0;
+
+    /// Sets the three phase duties, each in `0.0..=DUTY_MAX` (fraction of the period the
+    /// high-side switch is on). The three are latched together at the next PWM period.
     fn set_duties(&mut self, duties: [f32; 3]);
     /// Enables the power stage (gate driver on, outputs switching).
     fn enable(&mut self);

@@ -11,6 +11,8 @@
 //!   mode), [`reference`] (held / interpolated commands), [`modes`], [`watchdog`],
 //!   [`faults`], [`config`] (Configure validation), [`link`], [`telemetry`], [`timing`],
 //!   [`joint_units`] (motor ↔ joint conversions), [`float`] (no_std float helpers);
+//! - [`joint_stage`]: one joint's current loop with its servo-period feedback, what every
+//!   board runs between two servo ticks;
 //! - [`board`]: glue that owns both for simulations and single-loop boards.
 #![no_std]
 #![deny(missing_docs)]
@@ -19,6 +21,7 @@ pub mod hardware;
 
 pub mod current_loop;
 pub mod foc;
+pub mod joint_stage;
 pub mod math;
 
 pub mod bilateral;
@@ -39,7 +42,11 @@ pub mod watchdog;
 
 pub mod board;
 
+#[cfg(test)]
+mod scripted;
+
 pub use board::Board;
 pub use controller::{BoardIdentity, Controller};
 pub use current_loop::{CurrentCommand, CurrentFeedback, CurrentLoop, MotorPosition, PowerStage};
+pub use joint_stage::JointStage;
 pub use joint_units::JointUnits;

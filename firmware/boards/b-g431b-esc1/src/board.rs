@@ -51,6 +51,8 @@ pub const ADC_TRIGGER_LEAD_TICKS: u16 = 13;
 /// Largest duty the power stage is given: the low side must stay on long enough around the
 /// top for the shunt to settle and be sampled (FOC-Stim measured 1.3 µs of settling), and the
 /// L6387ED's bootstrap capacitor needs the low side to recharge.
+/// The current loop takes it through `PhasePwm::DUTY_MAX` and limits its voltage to
+/// modulation `2·0.94 − 1 = 0.88` of the circle, reporting `voltage_limited` there.
 pub const DUTY_MAX: f32 = 0.94;
 
 /// Servo (joint controller) rate the board starts with, Hz; Configure may change it.

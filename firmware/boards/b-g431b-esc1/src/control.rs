@@ -1,9 +1,11 @@
 //! The two loops' bodies and what they hand each other.
 //!
 //! - [`CurrentLoopTask::period`] runs in the ADC interrupt (highest priority) every PWM
-//!   period: `firmware::CurrentLoop::step` on the motor stage, or one step of the encoder
-//!   calibration, then it folds the feedback into the servo period's and says when a servo
-//!   tick is due. It is placed in CCM SRAM (zero-wait-state code fetch).
+//!   period: `firmware::JointStage::step` on the motor stage (the current loop, folding the
+//!   feedback over the servo period: the same glue `firmware::Board` runs in the host tests),
+//!   or one step of the encoder calibration, then says when a servo tick is due. It is placed
+//!   in CCM SRAM (zero-wait-state code fetch). A Configure reconfigures the stage without
+//!   losing the turn count; during a calibration the stage keeps tracking the rotor.
 //! - [`ServoTask::tick`] runs at the servo rate at a lower priority: the link in,
 //!   `firmware::Controller::servo_tick`, the link out, loop timing, LED and button.
 //! - [`Exchange`] is the only state they share, behind RTIC's priority-ceiling lock.
@@ -21,7 +23,7 @@ use crate::motor::Esc1Motor;
 use crate::scaling;
 use crate::watchdog::Iwdg;
 use firmware::hardware::{BusVoltage, CurrentSense, Encoder, GateDriver, PhasePwm};
-use firmware::{Controller, CurrentCommand, CurrentFeedback, CurrentLoop, PowerStage};
+use firmware::{Controller, CurrentCommand, CurrentFeedback, JointStage, PowerStage};
 use protocol::{Mode, MotorConfig};
 
 /// How a calibration run ended, as the servo task reports it.
@@ -43,9 +45,7 @@ pub enum CalibrationReport {
 pub struct Exchange {
     /// The servo's latest command.
     pub command: CurrentCommand,
-    /// Feedback folded over the running servo period (flags OR-ed, values latest).
-    pub period: CurrentFeedback,
-    /// The last complete servo period's feedback.
+    /// The last complete servo period's feedback (folded by `JointStage`).
     pub ready: CurrentFeedback,
     /// Current-loop periods into the running servo period.
     pub ticks_in_period: u32,
@@ -81,26 +81,7 @@ impl Exchange {
                 iq_ref: 0.0,
                 power: PowerStage::Off,
             },
-            period: CurrentFeedback {
-                rotor: Err(firmware::hardware::EncoderError::NoResponse),
-                id: 0.0,
-                iq: 0.0,
-                bus_voltage: 0.0,
-                voltage_limited: false,
-                over_current: false,
-                gate_fault: false,
-                non_finite: false,
-            },
-            ready: CurrentFeedback {
-                rotor: Err(firmware::hardware::EncoderError::NoResponse),
-                id: 0.0,
-                iq: 0.0,
-                bus_voltage: 0.0,
-                voltage_limited: false,
-                over_current: false,
-                gate_fault: false,
-                non_finite: false,
-            },
+            ready: CurrentFeedback::EMPTY,
             ticks_in_period: 0,
             divider: PWM_HZ / SERVO_HZ_DEFAULT,
             current_cycles: 0,
@@ -128,7 +109,7 @@ pub struct CurrentLoopTask {
     /// The motor stage.
     pub motor: Esc1Motor,
     iwdg: Iwdg,
-    current_loop: CurrentLoop,
+    stage: JointStage,
     motor_config: Option<(MotorConfig, f32)>,
     calibration: Option<Calibration>,
     reversed_once: bool,
@@ -140,28 +121,32 @@ impl CurrentLoopTask {
         Self {
             motor,
             iwdg,
-            current_loop: CurrentLoop::new(),
+            stage: JointStage::new(),
             motor_config: None,
             calibration: None,
             reversed_once: false,
         }
     }
 
-    fn reset_loop(&mut self) {
-        // A fresh loop also restarts the multi-turn count from the next encoder reading.
-        self.current_loop = CurrentLoop::new();
+    /// Applies the motor configuration (again): PI states cleared, turn count kept.
+    fn apply_config(&mut self) {
         if let Some((motor, current_max)) = &self.motor_config {
-            self.current_loop
-                .configure(motor, *current_max, PWM_HZ as f32);
+            self.stage.configure(motor, *current_max, PWM_HZ as f32);
         }
     }
 
-    fn calibration_step(&mut self, x: &mut Exchange, servo_alive: bool) -> CurrentFeedback {
+    /// One calibration period (the current loop does not drive); folds its feedback. Kept
+    /// out of line, in flash: it is not time-critical and would fill CCM SRAM.
+    #[inline(never)]
+    fn calibration_step(&mut self, x: &mut Exchange, servo_alive: bool) {
         let currents = self.motor.phase_currents();
         let bus_voltage = self.motor.bus_voltage();
         let gate_fault = self.motor.fault();
         let limit = self.motor_config.map_or(0.0, |c| c.1);
         let over = currents.iter().any(|i| i.is_nan() || i.abs() > limit);
+        let angle = self.motor.angle();
+        // The sweep turns the rotor: keep the multi-turn count following it.
+        let rotor = self.stage.current_loop_mut().track_rotor(angle);
         let abort = if !servo_alive {
             Some(CalibrationReport::AbortedServoStalled)
         } else if x.command.power != PowerStage::Off {
@@ -175,7 +160,7 @@ impl CurrentLoopTask {
         };
         let mut report = abort;
         if report.is_none() {
-            let reading = self.motor.angle().map_err(|_| ());
+            let reading = angle.map_err(|_| ());
             if let Some(cal) = self.calibration.as_mut() {
                 match cal.step(reading) {
                     Some(v) => {
@@ -189,6 +174,8 @@ impl CurrentLoopTask {
                                 // Flip the encoder and run once more.
                                 self.reversed_once = true;
                                 self.motor.encoder.reverse();
+                                // Counted the other way, the old turn count means nothing.
+                                self.stage.current_loop_mut().restart_turns();
                                 let settings = cal.settings();
                                 *cal = Calibration::new(settings);
                             }
@@ -204,13 +191,14 @@ impl CurrentLoopTask {
             self.calibration = None;
             x.calibration_report = Some(r);
             x.calibrating = false;
-            self.reset_loop();
+            self.apply_config();
         }
-        CurrentFeedback {
+        self.stage.fold(CurrentFeedback {
+            rotor,
             bus_voltage,
             gate_fault,
-            ..CurrentFeedback::default()
-        }
+            ..CurrentFeedback::EMPTY
+        });
     }
 
     /// One PWM period (call from the ADC end-of-sequence interrupt). Returns whether a servo
@@ -222,7 +210,8 @@ impl CurrentLoopTask {
         self.motor.sense.acknowledge();
         if let Some(config) = x.reconfigure.take() {
             self.motor_config = Some(config);
-            self.reset_loop();
+            self.apply_config();
+            self.stage.end_period();
         }
         if let Some(settings) = x.calibration_request.take() {
             if x.command.power == PowerStage::Off && self.motor_config.is_some() {
@@ -237,33 +226,19 @@ impl CurrentLoopTask {
         } else {
             CurrentCommand::default()
         };
-        let fb = if self.calibration.is_some() {
-            self.calibration_step(x, servo_alive)
+        if self.calibration.is_some() {
+            self.calibration_step(x, servo_alive);
         } else {
-            self.current_loop.step(&mut self.motor, &command)
-        };
+            self.stage.step(&mut self.motor, &command);
+        }
         if servo_alive {
             self.iwdg.feed();
         }
-        let first = x.ticks_in_period == 0;
-        let acc = x.period;
-        x.period = CurrentFeedback {
-            rotor: if first || acc.rotor.is_ok() {
-                fb.rotor
-            } else {
-                acc.rotor
-            },
-            voltage_limited: fb.voltage_limited || (!first && acc.voltage_limited),
-            over_current: fb.over_current || (!first && acc.over_current),
-            gate_fault: fb.gate_fault || (!first && acc.gate_fault),
-            non_finite: fb.non_finite || (!first && acc.non_finite),
-            ..fb
-        };
         x.ticks_in_period += 1;
         let due = x.ticks_in_period >= x.divider;
         if due {
             x.ticks_in_period = 0;
-            x.ready = x.period;
+            x.ready = self.stage.end_period();
         }
         x.encoder_indexed = self.motor.encoder.is_indexed();
         x.encoder_reversed = self.motor.encoder.is_reversed();

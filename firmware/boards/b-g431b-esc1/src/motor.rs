@@ -20,6 +20,8 @@ pub struct Esc1Motor {
 }
 
 impl PhasePwm for Esc1Motor {
+    const DUTY_MAX: f32 = <Tim1Pwm as PhasePwm>::DUTY_MAX;
+
     #[inline(always)]
     fn set_duties(&mut self, duties: [f32; 3]) {
         self.pwm.set_duties(duties)

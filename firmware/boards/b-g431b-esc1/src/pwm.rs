@@ -137,6 +137,9 @@ impl Tim1Pwm {
     }
 }
 
+/// A duty as a compare value. The current loop never asks for more than [`DUTY_MAX`] (it
+/// limits its voltage vector to that and reports `voltage_limited`), so the clamp here only
+/// catches float rounding and NaN.
 #[inline(always)]
 fn to_compare(d: f32) -> u32 {
     // Plain comparisons (f32::min/max are libcalls on thumbv7em); NaN → 0.5.
@@ -153,6 +156,8 @@ fn to_compare(d: f32) -> u32 {
 }
 
 impl PhasePwm for Tim1Pwm {
+    const DUTY_MAX: f32 = DUTY_MAX;
+
     #[inline(always)]
     fn set_duties(&mut self, duties: [f32; 3]) {
         let c = [
