@@ -117,6 +117,7 @@ pub struct Controller {
     /// time (moving a ~150-byte message per tick costs more than encoding half of it).
     telemetry_msg: ToHost,
     bus_voltage: f32,
+    board_temperature: Option<f32>,
     refusals: RefusalCounters,
 }
 
@@ -175,6 +176,7 @@ impl Controller {
                 joints: heapless::Vec::new(),
             }),
             bus_voltage: 0.0,
+            board_temperature: None,
             refusals: RefusalCounters::default(),
         }
     }
@@ -426,6 +428,7 @@ impl Controller {
                 timing: self.timer.timing(),
                 link: self.decoder.counters(),
                 bus_voltage: self.bus_voltage,
+                board_temperature: self.board_temperature,
             });
             self.send(&msg);
         }
@@ -550,6 +553,13 @@ impl Controller {
     /// Sets the current-loop period in CPU cycles (0: no cycle-based overrun detection).
     pub fn set_current_cycle_budget(&mut self, cycles: u32) {
         self.timer.set_current_budget(cycles);
+    }
+
+    /// Records the board's power-stage temperature, °C (`None`: no sensor or the sensor reads
+    /// at a rail), reported in Diagnostics. The over-temperature fault itself comes through
+    /// the current loop's feedback (`CurrentFeedback::over_temperature`).
+    pub fn set_board_temperature(&mut self, celsius: Option<f32>) {
+        self.board_temperature = celsius;
     }
 
     /// Reports an interrupt overrun the board detected itself; latches InterruptOverrun at

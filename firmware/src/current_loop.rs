@@ -111,6 +111,8 @@ pub struct CurrentFeedback {
     pub over_current: bool,
     /// The gate driver reports a fault (passed through as read this period).
     pub gate_fault: bool,
+    /// The power stage is over its temperature limit (passed through as read this period).
+    pub over_temperature: bool,
     /// A NaN or infinity was seen in the inputs or the state this period (the power stage
     /// was kept off for the period).
     pub non_finite: bool,
@@ -126,6 +128,7 @@ impl CurrentFeedback {
         voltage_limited: false,
         over_current: false,
         gate_fault: false,
+        over_temperature: false,
         non_finite: false,
     };
 }
@@ -290,6 +293,7 @@ impl CurrentLoop {
         let bus_voltage = hw.bus_voltage();
         let encoder = hw.angle();
         let gate_fault = hw.fault();
+        let over_temperature = hw.over_temperature();
 
         // 3. Rotor position: unwrap turns, electrical angle.
         let mut non_finite = !(ia.is_finite()
@@ -362,6 +366,7 @@ impl CurrentLoop {
             voltage_limited,
             over_current: self.tripped,
             gate_fault,
+            over_temperature,
             non_finite,
         }
     }

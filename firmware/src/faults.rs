@@ -4,7 +4,7 @@
 //! joint order, then in the order below) and turns every power stage off.
 //!
 //! 1. measurements ([`measurement_fault`]): NonFinite (flagged by the current loop or a
-//!    NaN/∞ reading), GateDriver, OverCurrent (the current loop's latched fast trip, or
+//!    NaN/∞ reading), OverTemperature, GateDriver, OverCurrent (the current loop's latched fast trip, or
 //!    `√(id² + iq²) > current_max`), BusOverVoltage, BusUnderVoltage, EncoderLoss;
 //! 2. motion ([`motion_fault`]): NonFinite angle / velocity, JointLimit, OverSpeed;
 //! 3. control ([`tracking_fault`], [`output_fault`]): TrackingError, a non-finite torque
@@ -34,6 +34,9 @@ pub fn measurement_fault(
     if fb.non_finite || !crate::float::all_finite(&[fb.id, fb.iq, fb.bus_voltage]) || !rotor_finite
     {
         return Some(FaultCode::NonFinite);
+    }
+    if fb.over_temperature {
+        return Some(FaultCode::OverTemperature);
     }
     if fb.gate_fault {
         return Some(FaultCode::GateDriver);
@@ -124,9 +127,17 @@ mod tests {
         let l = limits();
         assert_eq!(measurement_fault(&ok_feedback(), &l, &bus), None);
         type Injection = fn(&mut CurrentFeedback);
-        let cases: [(Injection, FaultCode); 7] = [
+        let cases: [(Injection, FaultCode); 9] = [
             (|f| f.non_finite = true, FaultCode::NonFinite),
             (|f| f.iq = f32::INFINITY, FaultCode::NonFinite),
+            (|f| f.over_temperature = true, FaultCode::OverTemperature),
+            (
+                |f| {
+                    f.over_temperature = true;
+                    f.gate_fault = true;
+                },
+                FaultCode::OverTemperature,
+            ),
             (|f| f.gate_fault = true, FaultCode::GateDriver),
             (|f| f.id = 10.5, FaultCode::OverCurrent),
             (|f| f.bus_voltage = 31.0, FaultCode::BusOverVoltage),

@@ -56,10 +56,17 @@ pub trait Encoder {
     fn angle(&mut self) -> Result<f32, EncoderError>;
 }
 
-/// The gate driver's fault output.
+/// The gate driver's fault output, and the power stage's temperature protection.
 pub trait GateDriver {
-    /// Whether the gate driver reports a fault (over-temperature, short, supply).
+    /// Whether the gate driver reports a fault (short, supply, a failed board self-check).
     fn fault(&mut self) -> bool;
+    /// Whether the power stage is over its temperature limit (a distinct fault,
+    /// [`protocol::FaultCode::OverTemperature`]). Called right after [`GateDriver::fault`] in
+    /// each period. Default: the stage has no temperature protection.
+    #[inline(always)]
+    fn over_temperature(&mut self) -> bool {
+        false
+    }
 }
 
 /// A free-running CPU cycle counter, for measuring loop timing.

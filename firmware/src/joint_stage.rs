@@ -6,7 +6,8 @@
 //! servo ticks — configure without losing the turn count, step, fold the flags the servo must
 //! not miss — is what the host tests exercise.
 //!
-//! Folding: flags (voltage limit, over-current trip, gate fault, non-finite inputs) are OR-ed
+//! Folding: flags (voltage limit, over-current trip, gate fault, over-temperature, non-finite
+//! inputs) are OR-ed
 //! over the period, an encoder error anywhere in the period is kept, the values (currents,
 //! bus voltage, the rotor position when valid) are the latest.
 
@@ -72,6 +73,7 @@ impl JointStage {
             voltage_limited: fb.voltage_limited || (!first && acc.voltage_limited),
             over_current: fb.over_current || (!first && acc.over_current),
             gate_fault: fb.gate_fault || (!first && acc.gate_fault),
+            over_temperature: fb.over_temperature || (!first && acc.over_temperature),
             non_finite: fb.non_finite || (!first && acc.non_finite),
             ..fb
         };

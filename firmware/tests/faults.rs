@@ -114,6 +114,14 @@ fn cases() -> Vec<Case> {
             joint: 0,
         },
         Case {
+            name: "power stage over temperature",
+            mode: hold,
+            start: 0.0,
+            cause: fb(|f| f.over_temperature = true),
+            expect: FaultCode::OverTemperature,
+            joint: 0,
+        },
+        Case {
             name: "current loop saw a NaN",
             mode: hold,
             start: 0.0,
@@ -286,6 +294,7 @@ fn every_fault_latches_with_its_code_and_the_power_off() {
         FaultCode::InterruptOverrun,
         FaultCode::NonFinite,
         FaultCode::GateDriver,
+        FaultCode::OverTemperature,
     ] {
         assert!(seen.contains(&code), "{code:?} covered");
     }

@@ -118,6 +118,24 @@ fn ping_pong_decimation_and_sequence_echo() {
     let d = diagnostics.last().copied().unwrap_or_default();
     assert_eq!(d.bus_voltage, 24.0);
     assert_eq!(d.link.ok, 3); // Hello, Configure, Ping
+    assert_eq!(d.board_temperature, None, "no temperature reported yet");
+
+    // The board's temperature goes out with the next Diagnostics.
+    c.set_board_temperature(Some(47.5));
+    host.inbox.clear();
+    for _ in 0..25 {
+        tick(&mut c);
+    }
+    host.poll(&mut c);
+    let temperatures: Vec<_> = host
+        .inbox
+        .iter()
+        .filter_map(|m| match m {
+            ToHost::Diagnostics(d) => Some(d.board_temperature),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(temperatures, vec![Some(47.5)]);
 }
 
 #[test]

@@ -230,6 +230,7 @@ fn fault_name(code: FaultCode) -> &'static str {
         FaultCode::InterruptOverrun => "InterruptOverrun",
         FaultCode::NonFinite => "NonFinite",
         FaultCode::GateDriver => "GateDriver",
+        FaultCode::OverTemperature => "OverTemperature",
     }
 }
 
@@ -708,6 +709,7 @@ mod tests {
             FaultCode::OverSpeed,
             FaultCode::GateDriver,
             FaultCode::NonFinite,
+            FaultCode::OverTemperature,
         ] {
             assert_eq!(fault_name(f), format!("{f:?}"));
         }

@@ -20,7 +20,7 @@
 //! |---|---|---|---|---|
 //! | Command (host → board) | 7 | 124 | 126 | 42.0 % |
 //! | Telemetry (board → host) | 7 | 140 | 142 | 47.3 % |
-//! | Diagnostics (every 10 ticks by default) | – | 80 | 82 | 2.7 % |
+//! | Diagnostics (every 10 ticks by default) | – | 85 | 87 | 2.9 % |
 //! | HelloAck | – | 37 | 39 | once per session |
 //! | Configure | 7 | 645 | 649 | once per session |
 //! | Configure | 8 ([`MAX_JOINTS`]) | 731 | 735 | once per session, ≤ [`MAX_FRAME`] |
@@ -31,7 +31,7 @@
 //! streamed frames does not depend on their content, only on the varints' lengths.
 //!
 //! Diagnostics share the board → host wire with Telemetry: every 10 ticks they bring it to
-//! 50.07 % in the worst case, every 11 ticks or rarer keeps it within 50 %. A board driving
+//! 50.23 % in the worst case, every 11 ticks or rarer keeps it within 50 %. A board driving
 //! [`MAX_JOINTS`] = 8 joints sends 158-byte Telemetry (52.7 %): over the budget at 1 kHz on
 //! 3 Mbaud, so such a board needs a faster line or `telemetry_decimation` 2.
 //!

@@ -412,6 +412,8 @@ pub enum FaultCode {
     NonFinite,
     /// The gate driver reported a fault.
     GateDriver,
+    /// The board's power stage is too hot (its temperature sensor above the board's limit).
+    OverTemperature,
 }
 
 /// Non-latching limit-active flags (bit set = limit active this tick, on any joint).
@@ -447,6 +449,9 @@ pub struct Diagnostics {
     pub link: LinkCounters,
     /// Measured DC bus voltage, V.
     pub bus_voltage: f32,
+    /// Power-stage temperature, °C; `None` when the board has no sensor or the sensor reads
+    /// at a rail (open or shorted).
+    pub board_temperature: Option<f32>,
 }
 
 /// Cycle counts of the control loops (0 where the hardware has no cycle counter, e.g. QEMU).

@@ -98,6 +98,7 @@ fn worst_diagnostics() -> ToHost {
             malformed: m,
         },
         bus_voltage: F,
+        board_temperature: Some(F),
     })
 }
 
@@ -167,7 +168,7 @@ fn worst_configure(n: usize) -> ToBoard {
 const DOC_TABLE: [(&str, usize, usize); 6] = [
     ("Command, 7 joints", 124, 126),
     ("Telemetry, 7 joints", 140, 142),
-    ("Diagnostics", 80, 82),
+    ("Diagnostics", 85, 87),
     ("HelloAck", 37, 39),
     ("Configure, 7 joints", 645, 649),
     ("Configure, 8 joints", 731, 735),

@@ -196,20 +196,28 @@ pub fn to_host() -> impl Strategy<Value = ToHost> {
                 servo_hz: rates[1],
             },
         );
-    let diagnostics = (any::<u32>(), any::<[u32; 5]>(), link_counters(), any_f32()).prop_map(
-        |(tick, t, link, bus_voltage)| Diagnostics {
-            tick,
-            timing: LoopTiming {
-                current_cycles_last: t[0],
-                current_cycles_max: t[1],
-                servo_cycles_last: t[2],
-                servo_cycles_max: t[3],
-                overruns: t[4],
+    let diagnostics = (
+        any::<u32>(),
+        any::<[u32; 5]>(),
+        link_counters(),
+        any_f32(),
+        proptest::option::of(any_f32()),
+    )
+        .prop_map(
+            |(tick, t, link, bus_voltage, board_temperature)| Diagnostics {
+                tick,
+                timing: LoopTiming {
+                    current_cycles_last: t[0],
+                    current_cycles_max: t[1],
+                    servo_cycles_last: t[2],
+                    servo_cycles_max: t[3],
+                    overruns: t[4],
+                },
+                link,
+                bus_voltage,
+                board_temperature,
             },
-            link,
-            bus_voltage,
-        },
-    );
+        );
     let configure_result = prop_oneof![
         Just(ConfigureResult::Accepted),
         (
@@ -429,6 +437,7 @@ pub fn to_host_samples() -> Vec<ToHost> {
                 ..LinkCounters::default()
             },
             bus_voltage: 24.1,
+            board_temperature: Some(41.5),
         }),
         ToHost::ConfigureResult(ConfigureResult::Rejected(ConfigRejection {
             joint: 2,

@@ -33,8 +33,10 @@ pub enum CalibrationReport {
     Finished(Outcome),
     /// A phase current exceeded the configured `current_max`: power stage off.
     AbortedOverCurrent,
-    /// The board reported a power-stage fault (over-temperature): power stage off.
+    /// The board reported a power-stage fault (a failed start-up check): power stage off.
     AbortedGateFault,
+    /// The board is over temperature: power stage off.
+    AbortedOverTemperature,
     /// The host asked for power while calibrating: calibration dropped.
     AbortedByCommand,
     /// The servo task stopped ticking: calibration dropped, power stage off.
@@ -142,6 +144,7 @@ impl CurrentLoopTask {
         let currents = self.motor.phase_currents();
         let bus_voltage = self.motor.bus_voltage();
         let gate_fault = self.motor.fault();
+        let over_temperature = self.motor.over_temperature();
         let limit = self.motor_config.map_or(0.0, |c| c.1);
         let over = currents.iter().any(|i| i.is_nan() || i.abs() > limit);
         let angle = self.motor.angle();
@@ -153,6 +156,8 @@ impl CurrentLoopTask {
             Some(CalibrationReport::AbortedByCommand)
         } else if over {
             Some(CalibrationReport::AbortedOverCurrent)
+        } else if over_temperature {
+            Some(CalibrationReport::AbortedOverTemperature)
         } else if gate_fault {
             Some(CalibrationReport::AbortedGateFault)
         } else {
@@ -197,6 +202,7 @@ impl CurrentLoopTask {
             rotor,
             bus_voltage,
             gate_fault,
+            over_temperature,
             ..CurrentFeedback::EMPTY
         });
     }
@@ -264,6 +270,7 @@ pub struct ServoTask {
     ticks: u32,
     last_mode: Mode,
     last_over_temperature: bool,
+    hot_raw: u16,
 }
 
 fn mode_name(m: Mode) -> &'static str {
@@ -291,6 +298,7 @@ impl ServoTask {
             ticks: 0,
             last_mode: Mode::Stopped,
             last_over_temperature: false,
+            hot_raw: scaling::ntc_raw_at(crate::board::OVER_TEMPERATURE_C),
         }
     }
 
@@ -368,6 +376,8 @@ impl ServoTask {
         let Self {
             controller, link, ..
         } = self;
+        let temperature = scaling::ntc_celsius(ntc_raw);
+        controller.set_board_temperature(temperature);
         link.transmit(|buf| controller.transmit(buf));
         let servo_cycles = DwtCycles::now().wrapping_sub(start);
         controller.record_timing(current_cycles, servo_cycles);
@@ -389,9 +399,9 @@ impl ServoTask {
             }
             self.last_mode = mode;
         }
-        let hot = ntc_raw >= scaling::ntc_raw_at(crate::board::OVER_TEMPERATURE_C);
+        let hot = ntc_raw >= self.hot_raw;
         if hot != self.last_over_temperature {
-            let t = scaling::ntc_celsius(ntc_raw).unwrap_or(f32::NAN);
+            let t = temperature.unwrap_or(f32::NAN);
             defmt::warn!(
                 "board temperature {} °C (limit {})",
                 t,
@@ -465,6 +475,9 @@ fn log_calibration(r: CalibrationReport, reversed: bool) {
         }
         CalibrationReport::AbortedOverCurrent => defmt::error!("calibration aborted: over-current"),
         CalibrationReport::AbortedGateFault => {
+            defmt::error!("calibration aborted: power-stage fault (failed start-up check)")
+        }
+        CalibrationReport::AbortedOverTemperature => {
             defmt::error!("calibration aborted: board over-temperature")
         }
         CalibrationReport::AbortedByCommand => {

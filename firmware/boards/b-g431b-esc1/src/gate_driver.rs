@@ -1,7 +1,8 @@
-//! Power-stage fault sensing. The L6387ED drivers have no fault output on this board, so the
-//! "gate driver fault" the control core sees is the board's own protection: over-temperature
-//! on the NTC (debounced, with hysteresis) or a start-up check that failed (implausible
-//! current-sense offsets, an ADC, clock or watchdog set-up that timed out).
+//! Power-stage fault sensing. The L6387ED drivers have no fault output on this board, so what
+//! the control core sees is the board's own protection: over-temperature on the NTC
+//! (debounced, with hysteresis; the core's distinct OverTemperature fault) and, as the "gate
+//! driver fault", a start-up check that failed (implausible current-sense offsets, an ADC,
+//! clock or watchdog set-up that timed out).
 
 use crate::board::{OVER_TEMPERATURE_C, OVER_TEMPERATURE_SAMPLES};
 use crate::scaling;
@@ -33,7 +34,7 @@ impl PowerStageMonitor {
         self.start_up_failed = true;
     }
 
-    /// Feeds one NTC reading (counts); returns whether the stage is faulted.
+    /// Feeds one NTC reading (counts); returns whether the stage is over temperature.
     #[inline(always)]
     pub fn update(&mut self, ntc_raw: u16) -> bool {
         // An open NTC reads near 0 (cold); a shorted one near full scale (hot ⇒ trips).
@@ -49,7 +50,13 @@ impl PowerStageMonitor {
                 self.over_temperature = false;
             }
         }
-        self.over_temperature || self.start_up_failed
+        self.over_temperature
+    }
+
+    /// Whether a start-up check failed (the stage must not be driven until reset).
+    #[inline(always)]
+    pub fn start_up_failed(&self) -> bool {
+        self.start_up_failed
     }
 
     /// Whether the over-temperature condition is active.
@@ -90,7 +97,12 @@ mod tests {
         // A single noisy sample does not trip.
         assert!(!m.update(hot));
         assert!(!m.update(cool));
+        assert!(!m.start_up_failed());
         m.set_start_up_failed();
-        assert!(m.update(cool));
+        assert!(m.start_up_failed());
+        assert!(
+            !m.update(cool),
+            "a failed self-check is not an over-temperature"
+        );
     }
 }

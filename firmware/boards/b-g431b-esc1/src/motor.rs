@@ -66,8 +66,15 @@ impl Encoder for Esc1Motor {
 }
 
 impl GateDriver for Esc1Motor {
+    /// A failed start-up self-check (this board's drivers have no fault pin).
     #[inline(always)]
     fn fault(&mut self) -> bool {
+        self.monitor.start_up_failed()
+    }
+
+    /// Feeds this period's NTC reading to the monitor and returns its verdict.
+    #[inline(always)]
+    fn over_temperature(&mut self) -> bool {
         let ntc = self.sense.ntc_raw();
         self.monitor.update(ntc)
     }
