@@ -20,7 +20,7 @@
 //! | `viscous`, `coulomb` | 0 ..= 1000 | OutOfRange |
 //! | `position_min`, `position_max` | \|θ\| ≤ 1000 rad, min < max | OutOfRange / Inconsistent |
 //! | `velocity_max` | (0, 10 000] rad/s | OutOfRange |
-//! | `torque_max` | (0, 10 000] N·m, reachable within `current_max` | OutOfRange / Inconsistent |
+//! | `torque_max` | (0, 10 000] N·m, its current [`CURRENT_TRIP_MARGIN`] below `current_max` | OutOfRange / Inconsistent |
 //! | `current_max` | (0, 500] A | OutOfRange |
 //! | `tracking_error_max` | (0, 1000] rad | OutOfRange |
 //! | `pole_pairs` | 1 ..= 64 | OutOfRange |
@@ -33,12 +33,16 @@
 //! | `joint_offset` | \|θ\| ≤ 1000 rad | OutOfRange |
 //! | `current_bandwidth` | (0, 2π·current_loop_hz/10] rad/s | OutOfRange |
 //!
-//! Every real field must also be finite (NotFinite). "Torque reachable" means
-//! `torque_max ≤ gear_ratio · torque_constant · current_max`, so the servo's own torque
-//! saturation keeps its current reference below the over-current trip.
+//! Every real field must also be finite (NotFinite). The torque check means
+//! `torque_max ≤ gear_ratio · torque_constant · current_max / CURRENT_TRIP_MARGIN`: the
+//! servo's torque saturation keeps its current reference (the saturation current) at least
+//! 25 % below the over-current trip `current_max`.
 
 use core::f32::consts::TAU;
-use protocol::{BoardConfig, ConfigField, ConfigRejection, JointConfig, RejectReason, ServoGains};
+use protocol::{
+    BoardConfig, ConfigField, ConfigRejection, JointConfig, RejectReason, ServoGains,
+    CURRENT_TRIP_MARGIN,
+};
 
 /// Lowest accepted servo rate, Hz.
 pub const SERVO_HZ_MIN: u32 = 100;
@@ -170,8 +174,9 @@ fn validate_joint(
     positive_up_to(m.current_bandwidth, TAU * current_loop_hz / 10.0)
         .map_err(at(F::CurrentBandwidth))?;
 
-    // Cross-field: the torque saturation must be reachable below the over-current trip.
-    if l.torque_max > m.gear_ratio * m.torque_constant * l.current_max {
+    // Cross-field: the torque saturation's current must stay a margin below the trip.
+    let saturation_current = l.torque_max / (m.gear_ratio * m.torque_constant);
+    if saturation_current * CURRENT_TRIP_MARGIN > l.current_max {
         return Err((F::TorqueMax, Inconsistent));
     }
     Ok(())

@@ -216,6 +216,15 @@ fn table() -> Vec<(&'static str, Mutation, u8, F, R)> {
             R::Inconsistent,
         ),
         (
+            // 14 N·m needs 7 A of the 8 A trip (gear 100 × 0.02 N·m/A): reachable, but
+            // within the 25 % margin.
+            "saturation current too close to the trip",
+            |c| c.joints[1].limits.torque_max = 14.0,
+            1,
+            F::TorqueMax,
+            R::Inconsistent,
+        ),
+        (
             "600 A",
             |c| c.joints[1].limits.current_max = 600.0,
             1,

@@ -227,6 +227,14 @@ pub struct JointDynamics {
     pub coulomb: f32,
 }
 
+/// How far the over-current trip sits above the current the torque saturation can ask for:
+/// a configuration needs `torque_max ≤ gear_ratio · torque_constant · current_max /
+/// CURRENT_TRIP_MARGIN`, i.e. the saturation current `torque_max / (gear_ratio ·
+/// torque_constant)` at least 25 % below the trip `current_max`, so that the current loop's
+/// overshoot and the PWM ripple on top of a saturated reference do not trip the board.
+/// Checked by the board (`firmware::config`) and by the robot-file validator alike.
+pub const CURRENT_TRIP_MARGIN: f32 = 1.25;
+
 /// Joint safety limits.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Schema)]
 pub struct JointLimits {
@@ -236,9 +244,10 @@ pub struct JointLimits {
     pub position_max: f32,
     /// Over-speed fault threshold, rad/s.
     pub velocity_max: f32,
-    /// Torque reference saturation, N·m.
+    /// Torque reference saturation, N·m; its current, `torque_max / (gear_ratio ·
+    /// torque_constant)`, must stay [`CURRENT_TRIP_MARGIN`] below `current_max`.
     pub torque_max: f32,
-    /// Over-current fault threshold (phase current magnitude), A.
+    /// Over-current trip (each phase current, and the d/q current magnitude), A.
     pub current_max: f32,
     /// Tracking-error fault threshold |θref − θ| in position and bilateral modes, rad.
     pub tracking_error_max: f32,

@@ -275,13 +275,16 @@ fn validate_joint(c: &Checker, i: usize, j: &Joint, servo_hz: f64) -> Result<(),
     c.within(&p("motor.joint_offset"), m.joint_offset, -1000.0, 1000.0)?;
     c.positive_up_to(&p("motor.current_bandwidth"), m.current_bandwidth, 1.0e6)?;
     c.within(&p("motor.rotor_inertia"), m.rotor_inertia, 0.0, 1.0)?;
-    let reachable = m.gear_ratio * m.torque_constant * lm.current_max;
-    if lm.torque_max > reachable {
+    let margin = f64::from(protocol::CURRENT_TRIP_MARGIN);
+    let saturation_current = lm.torque_max / (m.gear_ratio * m.torque_constant);
+    if saturation_current * margin > lm.current_max {
+        let allowed = m.gear_ratio * m.torque_constant * lm.current_max / margin;
         return Err(c.fail(
             p("limits.torque_max"),
             lm.torque_max,
             format!(
-                "not reachable within limits.current_max: gear_ratio·torque_constant·current_max = {reachable}"
+                "needs {saturation_current} A, not {margin}× below the trip limits.current_max = {} A: at most {allowed} N·m",
+                lm.current_max
             ),
         ));
     }
