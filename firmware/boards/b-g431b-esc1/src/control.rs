@@ -1,22 +1,29 @@
 //! The two loops' bodies and what they hand each other.
 //!
 //! - [`CurrentLoopTask::period`] runs in the ADC interrupt (highest priority) every PWM
-//!   period: `firmware::CurrentLoop::step` on the motor stage, or one step of the encoder
-//!   calibration, then it folds the feedback into the servo period's and says when a servo
-//!   tick is due. It is placed in CCM SRAM (zero-wait-state code fetch).
+//!   period: `firmware::JointStage::step` on the motor stage (the current loop, folding the
+//!   feedback over the servo period: the same glue `firmware::Board` runs in the host tests),
+//!   or one step of the encoder calibration, then says when a servo tick is due. It is placed
+//!   in CCM SRAM (zero-wait-state code fetch). A Configure reconfigures the stage without
+//!   losing the turn count; during a calibration the stage keeps tracking the rotor.
 //! - [`ServoTask::tick`] runs at the servo rate at a lower priority: the link in,
 //!   `firmware::Controller::servo_tick`, the link out, loop timing, LED and button.
 //! - [`Exchange`] is the only state they share, behind RTIC's priority-ceiling lock.
+//! - The current loop feeds the independent watchdog every period while the servo's
+//!   heartbeat is alive; when the servo has stalled it holds the power stage off (its command
+//!   is stale) and stops feeding, so the chip resets ([`crate::watchdog`]).
 
 use crate::board::{PWM_HZ, SERVO_HZ_DEFAULT};
 use crate::calibration::{Calibration, CalibrationSettings, Outcome};
 use crate::cycle_counter::DwtCycles;
 use crate::gpio::{Button, Led};
+use crate::heartbeat::ServoHeartbeat;
 use crate::link::Link;
 use crate::motor::Esc1Motor;
 use crate::scaling;
+use crate::watchdog::Iwdg;
 use firmware::hardware::{BusVoltage, CurrentSense, Encoder, GateDriver, PhasePwm};
-use firmware::{Controller, CurrentCommand, CurrentFeedback, CurrentLoop, PowerStage};
+use firmware::{Controller, CurrentCommand, CurrentFeedback, JointStage, PowerStage};
 use protocol::{Mode, MotorConfig};
 
 /// How a calibration run ended, as the servo task reports it.
@@ -26,19 +33,21 @@ pub enum CalibrationReport {
     Finished(Outcome),
     /// A phase current exceeded the configured `current_max`: power stage off.
     AbortedOverCurrent,
-    /// The board reported a power-stage fault (over-temperature): power stage off.
+    /// The board reported a power-stage fault (a failed start-up check): power stage off.
     AbortedGateFault,
+    /// The board is over temperature: power stage off.
+    AbortedOverTemperature,
     /// The host asked for power while calibrating: calibration dropped.
     AbortedByCommand,
+    /// The servo task stopped ticking: calibration dropped, power stage off.
+    AbortedServoStalled,
 }
 
 /// What the current loop and the servo exchange (an RTIC shared resource).
 pub struct Exchange {
     /// The servo's latest command.
     pub command: CurrentCommand,
-    /// Feedback folded over the running servo period (flags OR-ed, values latest).
-    pub period: CurrentFeedback,
-    /// The last complete servo period's feedback.
+    /// The last complete servo period's feedback (folded by `JointStage`).
     pub ready: CurrentFeedback,
     /// Current-loop periods into the running servo period.
     pub ticks_in_period: u32,
@@ -62,6 +71,8 @@ pub struct Exchange {
     pub encoder_reversed: bool,
     /// Latest raw NTC reading, counts.
     pub ntc_raw: u16,
+    /// Current-loop periods since the servo last ticked.
+    pub heartbeat: ServoHeartbeat,
 }
 
 impl Exchange {
@@ -72,26 +83,7 @@ impl Exchange {
                 iq_ref: 0.0,
                 power: PowerStage::Off,
             },
-            period: CurrentFeedback {
-                rotor: Err(firmware::hardware::EncoderError::NoResponse),
-                id: 0.0,
-                iq: 0.0,
-                bus_voltage: 0.0,
-                voltage_limited: false,
-                over_current: false,
-                gate_fault: false,
-                non_finite: false,
-            },
-            ready: CurrentFeedback {
-                rotor: Err(firmware::hardware::EncoderError::NoResponse),
-                id: 0.0,
-                iq: 0.0,
-                bus_voltage: 0.0,
-                voltage_limited: false,
-                over_current: false,
-                gate_fault: false,
-                non_finite: false,
-            },
+            ready: CurrentFeedback::EMPTY,
             ticks_in_period: 0,
             divider: PWM_HZ / SERVO_HZ_DEFAULT,
             current_cycles: 0,
@@ -103,6 +95,7 @@ impl Exchange {
             encoder_indexed: false,
             encoder_reversed: false,
             ntc_raw: 0,
+            heartbeat: ServoHeartbeat::new(),
         }
     }
 }
@@ -117,43 +110,54 @@ impl Default for Exchange {
 pub struct CurrentLoopTask {
     /// The motor stage.
     pub motor: Esc1Motor,
-    current_loop: CurrentLoop,
+    iwdg: Iwdg,
+    stage: JointStage,
     motor_config: Option<(MotorConfig, f32)>,
     calibration: Option<Calibration>,
     reversed_once: bool,
 }
 
 impl CurrentLoopTask {
-    /// An unconfigured current loop (power stays off) on `motor`.
-    pub fn new(motor: Esc1Motor) -> Self {
+    /// An unconfigured current loop (power stays off) on `motor`, feeding `iwdg`.
+    pub fn new(motor: Esc1Motor, iwdg: Iwdg) -> Self {
         Self {
             motor,
-            current_loop: CurrentLoop::new(),
+            iwdg,
+            stage: JointStage::new(),
             motor_config: None,
             calibration: None,
             reversed_once: false,
         }
     }
 
-    fn reset_loop(&mut self) {
-        // A fresh loop also restarts the multi-turn count from the next encoder reading.
-        self.current_loop = CurrentLoop::new();
+    /// Applies the motor configuration (again): PI states cleared, turn count kept.
+    fn apply_config(&mut self) {
         if let Some((motor, current_max)) = &self.motor_config {
-            self.current_loop
-                .configure(motor, *current_max, PWM_HZ as f32);
+            self.stage.configure(motor, *current_max, PWM_HZ as f32);
         }
     }
 
-    fn calibration_step(&mut self, x: &mut Exchange) -> CurrentFeedback {
+    /// One calibration period (the current loop does not drive); folds its feedback. Kept
+    /// out of line, in flash: it is not time-critical and would fill CCM SRAM.
+    #[inline(never)]
+    fn calibration_step(&mut self, x: &mut Exchange, servo_alive: bool) {
         let currents = self.motor.phase_currents();
         let bus_voltage = self.motor.bus_voltage();
         let gate_fault = self.motor.fault();
+        let over_temperature = self.motor.over_temperature();
         let limit = self.motor_config.map_or(0.0, |c| c.1);
         let over = currents.iter().any(|i| i.is_nan() || i.abs() > limit);
-        let abort = if x.command.power != PowerStage::Off {
+        let angle = self.motor.angle();
+        // The sweep turns the rotor: keep the multi-turn count following it.
+        let rotor = self.stage.current_loop_mut().track_rotor(angle);
+        let abort = if !servo_alive {
+            Some(CalibrationReport::AbortedServoStalled)
+        } else if x.command.power != PowerStage::Off {
             Some(CalibrationReport::AbortedByCommand)
         } else if over {
             Some(CalibrationReport::AbortedOverCurrent)
+        } else if over_temperature {
+            Some(CalibrationReport::AbortedOverTemperature)
         } else if gate_fault {
             Some(CalibrationReport::AbortedGateFault)
         } else {
@@ -161,7 +165,7 @@ impl CurrentLoopTask {
         };
         let mut report = abort;
         if report.is_none() {
-            let reading = self.motor.angle().map_err(|_| ());
+            let reading = angle.map_err(|_| ());
             if let Some(cal) = self.calibration.as_mut() {
                 match cal.step(reading) {
                     Some(v) => {
@@ -175,6 +179,8 @@ impl CurrentLoopTask {
                                 // Flip the encoder and run once more.
                                 self.reversed_once = true;
                                 self.motor.encoder.reverse();
+                                // Counted the other way, the old turn count means nothing.
+                                self.stage.current_loop_mut().restart_turns();
                                 let settings = cal.settings();
                                 *cal = Calibration::new(settings);
                             }
@@ -190,13 +196,15 @@ impl CurrentLoopTask {
             self.calibration = None;
             x.calibration_report = Some(r);
             x.calibrating = false;
-            self.reset_loop();
+            self.apply_config();
         }
-        CurrentFeedback {
+        self.stage.fold(CurrentFeedback {
+            rotor,
             bus_voltage,
             gate_fault,
-            ..CurrentFeedback::default()
-        }
+            over_temperature,
+            ..CurrentFeedback::EMPTY
+        });
     }
 
     /// One PWM period (call from the ADC end-of-sequence interrupt). Returns whether a servo
@@ -208,7 +216,8 @@ impl CurrentLoopTask {
         self.motor.sense.acknowledge();
         if let Some(config) = x.reconfigure.take() {
             self.motor_config = Some(config);
-            self.reset_loop();
+            self.apply_config();
+            self.stage.end_period();
         }
         if let Some(settings) = x.calibration_request.take() {
             if x.command.power == PowerStage::Off && self.motor_config.is_some() {
@@ -217,30 +226,25 @@ impl CurrentLoopTask {
                 x.calibrating = true;
             }
         }
-        let fb = if self.calibration.is_some() {
-            self.calibration_step(x)
+        let servo_alive = x.heartbeat.period(x.divider);
+        let command = if servo_alive {
+            x.command
         } else {
-            self.current_loop.step(&mut self.motor, &x.command)
+            CurrentCommand::default()
         };
-        let first = x.ticks_in_period == 0;
-        let acc = x.period;
-        x.period = CurrentFeedback {
-            rotor: if first || acc.rotor.is_ok() {
-                fb.rotor
-            } else {
-                acc.rotor
-            },
-            voltage_limited: fb.voltage_limited || (!first && acc.voltage_limited),
-            over_current: fb.over_current || (!first && acc.over_current),
-            gate_fault: fb.gate_fault || (!first && acc.gate_fault),
-            non_finite: fb.non_finite || (!first && acc.non_finite),
-            ..fb
-        };
+        if self.calibration.is_some() {
+            self.calibration_step(x, servo_alive);
+        } else {
+            self.stage.step(&mut self.motor, &command);
+        }
+        if servo_alive {
+            self.iwdg.feed();
+        }
         x.ticks_in_period += 1;
         let due = x.ticks_in_period >= x.divider;
         if due {
             x.ticks_in_period = 0;
-            x.ready = x.period;
+            x.ready = self.stage.end_period();
         }
         x.encoder_indexed = self.motor.encoder.is_indexed();
         x.encoder_reversed = self.motor.encoder.is_reversed();
@@ -266,6 +270,7 @@ pub struct ServoTask {
     ticks: u32,
     last_mode: Mode,
     last_over_temperature: bool,
+    hot_raw: u16,
 }
 
 fn mode_name(m: Mode) -> &'static str {
@@ -293,6 +298,7 @@ impl ServoTask {
             ticks: 0,
             last_mode: Mode::Stopped,
             last_over_temperature: false,
+            hot_raw: scaling::ntc_raw_at(crate::board::OVER_TEMPERATURE_C),
         }
     }
 
@@ -304,6 +310,7 @@ impl ServoTask {
         } = self;
         link.receive(|bytes| controller.receive(bytes));
         let (feedback, current_cycles, overruns) = exchange.lock(|x| {
+            x.heartbeat.servo_ran();
             let o = x.overruns;
             x.overruns = 0;
             (x.ready, x.current_cycles, o)
@@ -369,6 +376,8 @@ impl ServoTask {
         let Self {
             controller, link, ..
         } = self;
+        let temperature = scaling::ntc_celsius(ntc_raw);
+        controller.set_board_temperature(temperature);
         link.transmit(|buf| controller.transmit(buf));
         let servo_cycles = DwtCycles::now().wrapping_sub(start);
         controller.record_timing(current_cycles, servo_cycles);
@@ -390,9 +399,9 @@ impl ServoTask {
             }
             self.last_mode = mode;
         }
-        let hot = ntc_raw >= scaling::ntc_raw_at(crate::board::OVER_TEMPERATURE_C);
+        let hot = ntc_raw >= self.hot_raw;
         if hot != self.last_over_temperature {
-            let t = scaling::ntc_celsius(ntc_raw).unwrap_or(f32::NAN);
+            let t = temperature.unwrap_or(f32::NAN);
             defmt::warn!(
                 "board temperature {} °C (limit {})",
                 t,
@@ -466,10 +475,16 @@ fn log_calibration(r: CalibrationReport, reversed: bool) {
         }
         CalibrationReport::AbortedOverCurrent => defmt::error!("calibration aborted: over-current"),
         CalibrationReport::AbortedGateFault => {
+            defmt::error!("calibration aborted: power-stage fault (failed start-up check)")
+        }
+        CalibrationReport::AbortedOverTemperature => {
             defmt::error!("calibration aborted: board over-temperature")
         }
         CalibrationReport::AbortedByCommand => {
             defmt::warn!("calibration aborted: host asked for power")
+        }
+        CalibrationReport::AbortedServoStalled => {
+            defmt::error!("calibration aborted: servo task stalled")
         }
     }
 }
