@@ -8,10 +8,19 @@
 //! [`Connector`] (or reuses the transport after a reset), handshakes and configures again,
 //! and reports [`BoardEvent::Ready`]: the board is then Stopped, and only a new
 //! [`BoardRequest::Arm`] energises it.
+//!
+//! As found: before sending anything but Hello, every session reads the board's first
+//! telemetry and logs its mode and latched fault ([`Found`]). A board found Stopped is
+//! Stopped and configured as before. A board found in any other mode (Timeout or Fault
+//! latched by an earlier host, or energised by another one) is left exactly as found: no
+//! Stop, no Configure, no Command, and no Stop at shutdown, so a session that only looks,
+//! such as `hpm status`, changes nothing. The first Arm or Stop takes the board over: it
+//! logs what it found, sends Stop and the configuration, then does what was asked.
 
 use super::{BoardSession, BoxIo, Connector, LinkError, LinkStats};
 use protocol::{
-    ArmMode, BoardConfig, Command, Diagnostics, Frame, HelloAck, Telemetry, ToBoard, ToHost,
+    ArmMode, BoardConfig, Command, Diagnostics, Fault, FaultCode, Frame, HelloAck, Mode, Telemetry,
+    ToBoard, ToHost,
 };
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -62,6 +71,30 @@ pub struct BoardSpec {
     pub max_attempts: u32,
 }
 
+/// A board's mode and latched fault as a session found them, before sending it anything
+/// but Hello.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Found {
+    /// Mode in the board's first telemetry.
+    pub mode: Mode,
+    /// Latched fault in it.
+    pub fault: Fault,
+}
+
+impl std::fmt::Display for Found {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:?}", self.mode)?;
+        if self.fault.code != FaultCode::None {
+            write!(
+                f,
+                " (fault {:?} on joint {})",
+                self.fault.code, self.fault.joint
+            )?;
+        }
+        Ok(())
+    }
+}
+
 /// What the control loop asks a board task to do.
 #[derive(Debug, Clone)]
 pub enum BoardRequest {
@@ -78,7 +111,8 @@ pub enum BoardRequest {
 /// What a board task reports.
 #[derive(Debug, Clone)]
 pub enum BoardEvent {
-    /// Handshaken and configured (first time or after a reconnect); the board is Stopped.
+    /// Handshaken (first time or after a reconnect): the board is Stopped and configured,
+    /// or, if found in another mode, left as found until the first Arm or Stop.
     Ready {
         /// Board.
         arm: ArmSide,
@@ -221,7 +255,7 @@ async fn run(
                 }
             },
         };
-        let session = match open_session(io, &spec).await {
+        let (session, as_found) = match open_session(io, &spec).await {
             Ok(s) => s,
             Err(e) if is_fatal(&e) => {
                 let _ = events
@@ -269,7 +303,7 @@ async fn run(
         {
             return;
         }
-        match stream(session, &spec, &mut requests, &events, &stats).await {
+        match stream(session, as_found, &spec, &mut requests, &events, &stats).await {
             End::Shutdown => return,
             End::Reset(io, reason) => {
                 warn!(%arm, board, "board reset: {reason}");
@@ -309,16 +343,53 @@ fn is_fatal(e: &LinkError) -> bool {
     )
 }
 
-async fn open_session(io: BoxIo, spec: &BoardSpec) -> Result<BoardSession<BoxIo>, LinkError> {
-    let mut session = BoardSession::connect(io, spec.board_id, spec.reply_timeout).await?;
+/// Handshakes and reads the board's first telemetry. A board found Stopped (or not
+/// streaming) is Stopped and configured; one found in any other mode with its
+/// configuration is left as found and returned as such (see the module docs).
+async fn open_session(
+    io: BoxIo,
+    spec: &BoardSpec,
+) -> Result<(BoardSession<BoxIo>, Option<Found>), LinkError> {
+    let (arm, board) = (spec.arm, spec.board_id);
+    let mut session = BoardSession::connect(io, board, spec.reply_timeout).await?;
+    match session.next_telemetry(spec.reply_timeout).await? {
+        Some(t) => {
+            let found = Found {
+                mode: t.mode,
+                fault: t.fault,
+            };
+            // An unconfigured board streams no joints: only Stopped, configure it.
+            if t.mode != Mode::Stopped && !t.joints.is_empty() {
+                warn!(%arm, board, "found in {found}; left as found until this host arms or stops it");
+                return Ok((session, Some(found)));
+            }
+            info!(%arm, board, "found in {found}");
+        }
+        None => info!(%arm, board, "no telemetry within {:?} of the handshake", spec.reply_timeout),
+    }
     // A board left energised by an earlier host must be Stopped before Configure.
     session.stop().await?;
     session.configure(&spec.config).await?;
-    Ok(session)
+    Ok((session, None))
 }
 
+/// Takes over a board left as `found`: says what it was, Stops and configures it.
+async fn take_over(
+    session: &mut BoardSession<BoxIo>,
+    spec: &BoardSpec,
+    found: Found,
+) -> Result<(), LinkError> {
+    warn!(arm = %spec.arm, board = spec.board_id, "found in {found}; sending Stop and the configuration");
+    session.stop().await?;
+    session.configure(&spec.config).await
+}
+
+/// Streams until the board resets, the link is lost or the task is shut down. `as_found`:
+/// the board was left as found (not Stopped, not configured) and is taken over at the first
+/// Arm or Stop; until then commands are not sent and shutdown sends no Stop.
 async fn stream(
     mut session: BoardSession<BoxIo>,
+    mut as_found: Option<Found>,
     spec: &BoardSpec,
     requests: &mut mpsc::Receiver<BoardRequest>,
     events: &mpsc::Sender<BoardEvent>,
@@ -376,17 +447,22 @@ async fn stream(
                 }
             }
             req = requests.recv() => {
-                let result = match req {
-                    None => {
-                        let _ = session.stop().await;
-                        return End::Shutdown;
+                if let (Some(found), Some(BoardRequest::Stop | BoardRequest::Arm(_))) = (as_found, &req) {
+                    as_found = None;
+                    if let Err(e) = take_over(&mut session, spec, found).await {
+                        return End::Lost(e.to_string());
                     }
-                    Some(BoardRequest::Shutdown) => {
-                        let _ = session.stop().await;
+                }
+                let result = match req {
+                    None | Some(BoardRequest::Shutdown) => {
+                        if as_found.is_none() {
+                            let _ = session.stop().await;
+                        }
                         return End::Shutdown;
                     }
                     Some(BoardRequest::Stop) => session.stop().await.map(|_| ()),
                     Some(BoardRequest::Arm(mode)) => session.arm(mode).await.map(|_| ()),
+                    Some(BoardRequest::Command(_)) if as_found.is_some() => Ok(()),
                     Some(BoardRequest::Command(c)) => {
                         match session.link().send(&ToBoard::Command(c)).await {
                             Ok(seq) => {
