@@ -94,7 +94,7 @@ enum Cmd {
         task: PathBuf,
         /// Stop after this many seconds of coupled teleoperation (rig default: the task's
         /// duration; hardware default: until Ctrl-C).
-        #[arg(long)]
+        #[arg(long, value_parser = host::setup::positive_seconds)]
         duration: Option<f64>,
         /// Live view in Foxglove (build feature `foxglove`): serve the Foxglove WebSocket
         /// on ADDR (default 127.0.0.1:8765, this machine only).
@@ -115,7 +115,7 @@ enum Cmd {
         #[arg(long, default_value = "datasets/demos")]
         out: PathBuf,
         /// Episode length, s (default: the task's duration).
-        #[arg(long)]
+        #[arg(long, value_parser = host::setup::positive_seconds)]
         duration: Option<f64>,
         /// Live view in Foxglove (build feature `foxglove`): serve the Foxglove WebSocket
         /// on ADDR (default 127.0.0.1:8765, this machine only).
@@ -215,7 +215,7 @@ enum Cmd {
         #[arg(long, default_value = "tasks/pick-place-right-to-left.toml")]
         task: PathBuf,
         /// Measurement window, s.
-        #[arg(long, default_value_t = 1.0)]
+        #[arg(long, default_value_t = 1.0, value_parser = host::setup::positive_seconds)]
         window: f64,
     },
     /// Host loop timing: lateness of command ticks and round-trip latency from echoed
@@ -227,7 +227,7 @@ enum Cmd {
         #[arg(long, default_value = "tasks/pick-place-right-to-left.toml")]
         task: PathBuf,
         /// Seconds of coupled operation measured.
-        #[arg(long, default_value_t = 5.0)]
+        #[arg(long, default_value_t = 5.0, value_parser = host::setup::positive_seconds)]
         seconds: f64,
     },
 }
@@ -871,8 +871,20 @@ async fn record_live(
         match report {
             Ok(r) => all.suspend(|| {
                 println!(
-                    "episode {} committed: {} ticks, outcome {}, safe start {:.2} s",
-                    r.index, r.ticks, r.outcome, r.engage_s
+                    "episode {} committed: {} frames at {} fps, outcome {}, safe start {:.2} s{}",
+                    r.index,
+                    r.ticks,
+                    spec.fps,
+                    r.outcome,
+                    r.engage_s,
+                    if r.held_frames > 0 {
+                        format!(
+                            " ({} frames without telemetry hold the last values)",
+                            r.held_frames
+                        )
+                    } else {
+                        String::new()
+                    }
                 )
             }),
             Err(err) => {
