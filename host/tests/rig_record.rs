@@ -132,12 +132,16 @@ async fn decimated_lossy_telemetry_keeps_frames_time_and_ticks_in_step() {
         seed: 21,
         clock: Clock::Lockstep,
         ideal_current_loop: true,
-        // About 1 frame in 100 lost each way; a lost command makes the lockstep rig wait
-        // this long before it runs on.
-        link_faults: LinkFaults {
-            drop_rate: 0.01,
-            ..LinkFaults::default()
-        },
+        // The episode clock's board (follower 1) goes silent for 5 ms (2-3 frames at 500
+        // fps) every 0.5 s of episode time; the recording lies somewhere in 1-6 s.
+        link_faults: LinkFaults::parse_spec(
+            &(2..12)
+                .map(|i| format!("loss=follower:1@{}ms+5ms", 500 * i))
+                .collect::<Vec<_>>()
+                .join(","),
+        )
+        .expect("fault spec"),
+        // A command lost in an outage makes the lockstep rig wait this long, then run on.
         lockstep_timeout: std::time::Duration::from_millis(100),
         ..RigOptions::default()
     };
@@ -156,7 +160,7 @@ async fn decimated_lossy_telemetry_keeps_frames_time_and_ticks_in_step() {
     let mut pair = host::bilateral::Bilateral::new(links, coupling);
     let dir = tempfile::tempdir().expect("tempdir");
     let mut writer = dataset::DatasetWriter::create_or_open(dir.path(), &spec).expect("create");
-    let frames = 1000;
+    let frames = 1500;
     let report = record_episode(
         &mut pair,
         &mut writer,
