@@ -82,7 +82,7 @@ pub(crate) fn validate(robot: &Robot) -> Result<(), RobotError> {
     if b.telemetry_decimation == 0 {
         return Err(c.fail("boards.telemetry_decimation", 0, "must be ≥ 1"));
     }
-    if b.servo_hz % u32::from(b.telemetry_decimation) != 0 {
+    if !b.servo_hz.is_multiple_of(u32::from(b.telemetry_decimation)) {
         // The telemetry rate is a recording's frame rate, which LeRobot stores as an integer.
         return Err(c.fail(
             "boards.telemetry_decimation",
