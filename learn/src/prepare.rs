@@ -71,9 +71,10 @@ pub struct Prepared {
     /// Whether the windows are whole episodes from their first tick (one per decimation
     /// phase): the LSTM is then trained from its zero state exactly as it runs.
     pub whole_episodes: bool,
-    /// Upper-LSTM and L-to-F targets are changes from `F(t)`
-    /// ([`crate::model::Manifest::residual`]).
+    /// Upper-LSTM targets are changes from `F(t)` ([`crate::model::Manifest::residual`]).
     pub residual: bool,
+    /// L-to-F targets are changes from `F(t)` ([`crate::model::Manifest::residual_l_to_f`]).
+    pub residual_l_to_f: bool,
     /// Lower-MLP (leader) targets are changes from `F(t)`
     /// ([`crate::model::Manifest::residual_lower`]).
     pub residual_lower: bool,
@@ -108,8 +109,10 @@ pub struct PrepareConfig {
     pub horizon: usize,
     /// LSTM window length, model steps; 0: whole episodes from their first tick.
     pub sequence_length: usize,
-    /// Upper-LSTM and L-to-F targets as changes from `F(t)`.
+    /// Upper-LSTM targets as changes from `F(t)`.
     pub residual: bool,
+    /// L-to-F targets as changes from `F(t)`.
+    pub residual_l_to_f: bool,
     /// Lower-MLP targets as changes from `F(t)`.
     pub residual_lower: bool,
     /// Std floor of the normalisation.
@@ -318,6 +321,7 @@ pub fn prepare(
         sequence_length: seq,
         whole_episodes: whole,
         residual: cfg.residual,
+        residual_l_to_f: cfg.residual_l_to_f,
         residual_lower: cfg.residual_lower,
         held_out,
         norm,
@@ -412,7 +416,7 @@ impl Prepared {
             x.extend_from_slice(f);
             x.extend_from_slice(self.row(&self.leader, p, t + self.decimation));
             let next = self.row(&self.follower, p, t + self.decimation);
-            Self::push_target(self.residual, y, next, f);
+            Self::push_target(self.residual_l_to_f, y, next, f);
         }
     }
 
@@ -476,6 +480,7 @@ mod tests {
             horizon: 2,
             sequence_length: 5,
             residual: false,
+            residual_l_to_f: false,
             residual_lower: false,
             std_floor: 1.0,
             validation_fraction: 0.2,

@@ -120,12 +120,14 @@ pub struct Manifest {
     /// Episodes of each training role.
     #[serde(default)]
     pub roles: EpisodeRoles,
-    /// Whether the upper LSTM and the L-to-F MLP predict changes from the present follower
-    /// state `F(k)` (`F(k+s) − F(k)`, `F(k+1) − F(k)`, normalised) rather than the states:
-    /// "no change" is then their zero output, which they must beat. `false` for models from
-    /// before.
+    /// Whether the upper LSTM predicts changes from the present follower state `F(k)`
+    /// (`F(k+s) − F(k)`, normalised) rather than the states: "no change" is then its zero
+    /// output, which it must beat. `false` for models from before.
     #[serde(default)]
     pub residual: bool,
+    /// Whether the L-to-F MLP predicts `F(k+1) − F(k)` rather than `F(k+1)`.
+    #[serde(default)]
+    pub residual_l_to_f: bool,
     /// Whether the lower MLPs (baseline, primitives) predict `L(k+1) − F(k)` rather than
     /// `L(k+1)`.
     #[serde(default)]

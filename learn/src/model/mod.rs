@@ -413,7 +413,8 @@ impl Model {
                     self.limits(),
                     config.clone(),
                 )?
-                .with_residual(residual, lower),
+                .with_residual(residual, lower)
+                .with_residual_l_to_f(self.manifest.residual_l_to_f),
             ),
             PlannerKind::Replay => {
                 let rows = self.playback_leader().ok_or(LearnError::Config {
@@ -452,7 +453,8 @@ impl Model {
                         self.limits(),
                         config.clone(),
                     )?
-                    .with_residual(residual, lower),
+                    .with_residual(residual, lower)
+                    .with_residual_l_to_f(self.manifest.residual_l_to_f),
                 )
             }
         })

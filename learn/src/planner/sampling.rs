@@ -74,6 +74,7 @@ pub struct SamplingPlanner {
     phases: PhaseTimes,
     residual: bool,
     residual_lower: bool,
+    residual_l_to_f: bool,
 }
 
 impl SamplingPlanner {
@@ -189,6 +190,7 @@ impl SamplingPlanner {
             phases: PhaseTimes::default(),
             residual: false,
             residual_lower: false,
+            residual_l_to_f: false,
             primitives,
             l_to_f,
             norm,
@@ -196,11 +198,18 @@ impl SamplingPlanner {
         })
     }
 
-    /// Residual networks (see [`crate::model::Manifest::residual`]): the upper LSTM's plan,
-    /// every primitive's `L̂(k+1)` and the L-to-F prediction are changes from `F(k)`.
+    /// Residual networks (see [`crate::model::Manifest::residual`] and `residual_lower`): the
+    /// upper LSTM's plan and (if `residual_lower`) every primitive's `L̂(k+1)` are changes
+    /// from `F(k)`.
     pub fn with_residual(mut self, residual: bool, residual_lower: bool) -> Self {
         self.residual = residual;
         self.residual_lower = residual_lower;
+        self
+    }
+
+    /// The L-to-F MLP predicts `F(k+1) − F(k)` ([`crate::model::Manifest::residual_l_to_f`]).
+    pub fn with_residual_l_to_f(mut self, residual: bool) -> Self {
+        self.residual_l_to_f = residual;
         self
     }
 
@@ -325,7 +334,7 @@ impl Planner for SamplingPlanner {
         let n = self.primitives.len() * s_per;
         let t3 = Instant::now();
         self.l_to_f.forward(&self.ltof_in, n, &mut self.ltof_out);
-        if self.residual {
+        if self.residual_l_to_f {
             super::add_state(&mut self.ltof_out[..n * d], &self.lower_in[..d]);
         }
         let t4 = Instant::now();

@@ -34,9 +34,11 @@ pub struct TrainConfig {
     /// LSTM training window, model steps; 0: whole episodes from their first tick (the LSTM
     /// is trained from its zero state through the whole task, exactly as it runs).
     pub sequence_length: usize,
-    /// The upper LSTM and the L-to-F MLP predict changes from the present follower state (see
+    /// The upper LSTM predicts changes from the present follower state (see
     /// [`crate::model::Manifest::residual`]).
     pub residual: bool,
+    /// The L-to-F MLP predicts `F(k+1) − F(k)` instead of `F(k+1)`.
+    pub residual_l_to_f: bool,
     /// The lower MLPs (baseline, primitives) predict `L(k+1) − F(k)` instead of `L(k+1)`.
     pub residual_lower: bool,
     /// Normalisation std floor (1 as in public lab code: channels that barely move stay unscaled).
@@ -116,7 +118,16 @@ impl TrainConfig {
             model_period_s: 0.04,
             horizon: 1,
             sequence_length: 0,
+            // Residual upper LSTM: on the right-to-left held-out episodes (dataset of seed 2)
+            // its θ error is 0.0002 against persistence's 0.0023; predicting the states it
+            // was 0.0058, worse than no change. L-to-F and lower MLPs stay absolute: residual
+            // lower MLPs integrated their own drift (the gripper closed from the start in 9–10
+            // of 10 trials), and with a residual L-to-F (θ 0.0006 vs 0.0049 open loop) the
+            // playback planner lifted the sponge in 0 of 10 trials against 7 of 10 with the
+            // absolute one (seeds 5000–5009): the MC-MPC ranks samples by the L-to-F's
+            // response to the leader, which the residual one learns weakly.
             residual: true,
+            residual_l_to_f: false,
             residual_lower: false,
             std_floor: 1.0,
             input_noise: 0.1,

@@ -130,7 +130,7 @@ pub fn mlp_error(
             }
             MlpKind::LToF => {
                 data.ltof_batch(chunk, &mut x, &mut y);
-                (2 * d, data.residual)
+                (2 * d, data.residual_l_to_f)
             }
         };
         let (width, residual) = width;

@@ -318,6 +318,7 @@ pub fn train_demonstrations(
             horizon: config.horizon,
             sequence_length: config.sequence_length,
             residual: config.residual,
+            residual_l_to_f: config.residual_l_to_f,
             residual_lower: config.residual_lower,
             std_floor: config.std_floor,
             validation_fraction: config.validation_fraction,
@@ -537,6 +538,7 @@ pub fn train_demonstrations(
         target_task: config.target_task.clone(),
         roles: episode_roles.clone(),
         residual: prepared.residual,
+        residual_l_to_f: prepared.residual_l_to_f,
         residual_lower: prepared.residual_lower,
         demonstrated_speed: demonstrated_speed(data),
         dataset: DatasetInfo {
