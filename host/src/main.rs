@@ -99,7 +99,7 @@ enum Cmd {
         task: PathBuf,
         /// Stop after this many seconds of coupled teleoperation (rig default: the task's
         /// duration; hardware default: until Ctrl-C).
-        #[arg(long, value_parser = host::setup::positive_seconds)]
+        #[arg(long)]
         duration: Option<f64>,
         /// Live view in Foxglove (build feature `foxglove`): serve the Foxglove WebSocket
         /// on ADDR (default 127.0.0.1:8765, this machine only).
@@ -120,7 +120,7 @@ enum Cmd {
         #[arg(long, default_value = "datasets/demos")]
         out: PathBuf,
         /// Episode length, s (default: the task's duration).
-        #[arg(long, value_parser = host::setup::positive_seconds)]
+        #[arg(long)]
         duration: Option<f64>,
         /// Live view in Foxglove (build feature `foxglove`): serve the Foxglove WebSocket
         /// on ADDR (default 127.0.0.1:8765, this machine only).
@@ -220,7 +220,7 @@ enum Cmd {
         #[arg(long, default_value = "tasks/pick-place-right-to-left.toml")]
         task: PathBuf,
         /// Measurement window, s.
-        #[arg(long, default_value_t = 1.0, value_parser = host::setup::positive_seconds)]
+        #[arg(long, default_value_t = 1.0)]
         window: f64,
     },
     /// Host loop timing: lateness of command ticks and round-trip latency from echoed
@@ -232,7 +232,7 @@ enum Cmd {
         #[arg(long, default_value = "tasks/pick-place-right-to-left.toml")]
         task: PathBuf,
         /// Seconds of coupled operation measured.
-        #[arg(long, default_value_t = 5.0, value_parser = host::setup::positive_seconds)]
+        #[arg(long, default_value_t = 5.0)]
         seconds: f64,
     },
 }
@@ -876,20 +876,8 @@ async fn record_live(
         match report {
             Ok(r) => all.suspend(|| {
                 println!(
-                    "episode {} committed: {} frames at {} fps, outcome {}, safe start {:.2} s{}",
-                    r.index,
-                    r.ticks,
-                    spec.fps,
-                    r.outcome,
-                    r.engage_s,
-                    if r.held_frames > 0 {
-                        format!(
-                            " ({} frames without telemetry hold the last values)",
-                            r.held_frames
-                        )
-                    } else {
-                        String::new()
-                    }
+                    "episode {} committed: {} ticks, outcome {}, safe start {:.2} s",
+                    r.index, r.ticks, r.outcome, r.engage_s
                 )
             }),
             Err(err) => {

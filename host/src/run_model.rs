@@ -45,7 +45,7 @@ pub struct RunArgs {
     variant: String,
     /// Stop after this many seconds of execution (rig default: the task's duration;
     /// hardware default: until Ctrl-C).
-    #[arg(long, value_parser = host::setup::positive_seconds)]
+    #[arg(long)]
     duration: Option<f64>,
     #[command(flatten)]
     sampling: SamplingArgs,

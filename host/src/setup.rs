@@ -144,19 +144,3 @@ pub fn parse_port_list(s: &str) -> Vec<String> {
         .filter(|p| !p.is_empty())
         .collect()
 }
-
-/// Parses a duration flag in seconds: a finite number above zero (at most a year), so a
-/// negative, zero, NaN or infinite value is refused before anything connects or moves.
-pub fn positive_seconds(text: &str) -> Result<f64, String> {
-    let value: f64 = text
-        .trim()
-        .parse()
-        .map_err(|_| format!("{text:?} is not a number of seconds"))?;
-    if value.is_finite() && value > 0.0 && value <= 365.0 * 86_400.0 {
-        Ok(value)
-    } else {
-        Err(format!(
-            "{value} s: must be a finite number of seconds above 0 (at most a year)"
-        ))
-    }
-}

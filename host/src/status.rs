@@ -1,9 +1,6 @@
 //! `hpm status`: each board's mode, fault, limit flags, link statistics and loop timing,
-//! measured over a short window of streaming. It only observes: a board found Stopped gets
-//! commands that hold its own state (it stays Stopped, nothing moves); a board found in any
-//! other mode (a latched Timeout or Fault, or energised by another host) is left exactly as
-//! found, since the link sends it no Stop, no configuration and no command
-//! ([`crate::link::board`]), so the mode and fault shown are what the board was in.
+//! measured over a short window of streaming (commands that hold the board's own state; the
+//! boards stay Stopped, so nothing moves).
 
 use crate::error::HostError;
 use crate::link::{ArmSide, LinkSummary};
@@ -158,27 +155,6 @@ impl StatusReport {
             "host cycle: {} cycles, lateness {}, {} late, {} incomplete",
             c.cycles, c.lateness, c.late, c.incomplete
         );
-        for b in &self.boards {
-            match b.mode {
-                Some(Mode::Stopped) | None => {}
-                Some(mode @ (Mode::Timeout | Mode::Fault)) => {
-                    let _ = writeln!(
-                        s,
-                        "{} board {}: found in {mode:?} (latched), left as found; the next session that arms it sends Stop first",
-                        b.arm.name(),
-                        b.board
-                    );
-                }
-                Some(mode) => {
-                    let _ = writeln!(
-                        s,
-                        "{} board {}: found energised ({mode:?}), left as found",
-                        b.arm.name(),
-                        b.board
-                    );
-                }
-            }
-        }
         s
     }
 }

@@ -8,20 +8,11 @@
 //! [`Connector`] (or reuses the transport after a reset), handshakes and configures again,
 //! and reports [`BoardEvent::Ready`]: the board is then Stopped, and only a new
 //! [`BoardRequest::Arm`] energises it.
-//!
-//! As found: before sending anything but Hello, every session reads the board's first
-//! telemetry and logs its mode and latched fault ([`Found`]). A board found Stopped is
-//! Stopped and configured as before. A board found in any other mode (Timeout or Fault
-//! latched by an earlier host, or energised by another one) is left exactly as found: no
-//! Stop, no Configure, no Command, and no Stop at shutdown, so a session that only looks,
-//! such as `hpm status`, changes nothing. The first Arm or Stop takes the board over: it
-//! logs what it found, sends Stop and the configuration, then does what was asked.
 
 use super::{BoardSession, BoxIo, Connector, LinkError, LinkStats};
 use crate::pair::{LinkClock, LOCKSTEP_BACKSTOP};
 use protocol::{
-    ArmMode, BoardConfig, Command, Diagnostics, Fault, FaultCode, Frame, HelloAck, Mode, Telemetry,
-    ToBoard, ToHost,
+    ArmMode, BoardConfig, Command, Diagnostics, Frame, HelloAck, Telemetry, ToBoard, ToHost,
 };
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -85,30 +76,6 @@ pub struct BoardSpec {
 /// How often a silent lockstep board task looks at the others' progress (wall).
 const LOCKSTEP_POLL: Duration = Duration::from_millis(50);
 
-/// A board's mode and latched fault as a session found them, before sending it anything
-/// but Hello.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Found {
-    /// Mode in the board's first telemetry.
-    pub mode: Mode,
-    /// Latched fault in it.
-    pub fault: Fault,
-}
-
-impl std::fmt::Display for Found {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{:?}", self.mode)?;
-        if self.fault.code != FaultCode::None {
-            write!(
-                f,
-                " (fault {:?} on joint {})",
-                self.fault.code, self.fault.joint
-            )?;
-        }
-        Ok(())
-    }
-}
-
 /// What the control loop asks a board task to do.
 #[derive(Debug, Clone)]
 pub enum BoardRequest {
@@ -125,8 +92,7 @@ pub enum BoardRequest {
 /// What a board task reports.
 #[derive(Debug, Clone)]
 pub enum BoardEvent {
-    /// Handshaken (first time or after a reconnect): the board is Stopped and configured,
-    /// or, if found in another mode, left as found until the first Arm or Stop.
+    /// Handshaken and configured (first time or after a reconnect); the board is Stopped.
     Ready {
         /// Board.
         arm: ArmSide,
@@ -269,7 +235,7 @@ async fn run(
                 }
             },
         };
-        let (session, as_found) = match open_session(io, &spec).await {
+        let session = match open_session(io, &spec).await {
             Ok(s) => s,
             Err(e) if is_fatal(&e) => {
                 let _ = events
@@ -317,7 +283,7 @@ async fn run(
         {
             return;
         }
-        match stream(session, as_found, &spec, &mut requests, &events, &stats).await {
+        match stream(session, &spec, &mut requests, &events, &stats).await {
             End::Shutdown => return,
             End::Reset(io, reason) => {
                 warn!(%arm, board, "board reset: {reason}");
@@ -389,53 +355,16 @@ fn is_fatal(e: &LinkError) -> bool {
     )
 }
 
-/// Handshakes and reads the board's first telemetry. A board found Stopped (or not
-/// streaming) is Stopped and configured; one found in any other mode with its
-/// configuration is left as found and returned as such (see the module docs).
-async fn open_session(
-    io: BoxIo,
-    spec: &BoardSpec,
-) -> Result<(BoardSession<BoxIo>, Option<Found>), LinkError> {
-    let (arm, board) = (spec.arm, spec.board_id);
-    let mut session = BoardSession::connect(io, board, spec.reply_timeout).await?;
-    match session.next_telemetry(spec.reply_timeout).await? {
-        Some(t) => {
-            let found = Found {
-                mode: t.mode,
-                fault: t.fault,
-            };
-            // An unconfigured board streams no joints: only Stopped, configure it.
-            if t.mode != Mode::Stopped && !t.joints.is_empty() {
-                warn!(%arm, board, "found in {found}; left as found until this host arms or stops it");
-                return Ok((session, Some(found)));
-            }
-            info!(%arm, board, "found in {found}");
-        }
-        None => info!(%arm, board, "no telemetry within {:?} of the handshake", spec.reply_timeout),
-    }
+async fn open_session(io: BoxIo, spec: &BoardSpec) -> Result<BoardSession<BoxIo>, LinkError> {
+    let mut session = BoardSession::connect(io, spec.board_id, spec.reply_timeout).await?;
     // A board left energised by an earlier host must be Stopped before Configure.
     session.stop().await?;
     session.configure(&spec.config).await?;
-    Ok((session, None))
+    Ok(session)
 }
 
-/// Takes over a board left as `found`: says what it was, Stops and configures it.
-async fn take_over(
-    session: &mut BoardSession<BoxIo>,
-    spec: &BoardSpec,
-    found: Found,
-) -> Result<(), LinkError> {
-    warn!(arm = %spec.arm, board = spec.board_id, "found in {found}; sending Stop and the configuration");
-    session.stop().await?;
-    session.configure(&spec.config).await
-}
-
-/// Streams until the board resets, the link is lost or the task is shut down. `as_found`:
-/// the board was left as found (not Stopped, not configured) and is taken over at the first
-/// Arm or Stop; until then commands are not sent and shutdown sends no Stop.
 async fn stream(
     mut session: BoardSession<BoxIo>,
-    mut as_found: Option<Found>,
     spec: &BoardSpec,
     requests: &mut mpsc::Receiver<BoardRequest>,
     events: &mpsc::Sender<BoardEvent>,
@@ -504,22 +433,17 @@ async fn stream(
                 }
             }
             req = requests.recv() => {
-                if let (Some(found), Some(BoardRequest::Stop | BoardRequest::Arm(_))) = (as_found, &req) {
-                    as_found = None;
-                    if let Err(e) = take_over(&mut session, spec, found).await {
-                        return End::Lost(e.to_string());
-                    }
-                }
                 let result = match req {
-                    None | Some(BoardRequest::Shutdown) => {
-                        if as_found.is_none() {
-                            let _ = session.stop().await;
-                        }
+                    None => {
+                        let _ = session.stop().await;
+                        return End::Shutdown;
+                    }
+                    Some(BoardRequest::Shutdown) => {
+                        let _ = session.stop().await;
                         return End::Shutdown;
                     }
                     Some(BoardRequest::Stop) => session.stop().await.map(|_| ()),
                     Some(BoardRequest::Arm(mode)) => session.arm(mode).await.map(|_| ()),
-                    Some(BoardRequest::Command(_)) if as_found.is_some() => Ok(()),
                     Some(BoardRequest::Command(c)) => {
                         match session.link().send(&ToBoard::Command(c)).await {
                             Ok(seq) => {
