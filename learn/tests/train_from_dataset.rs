@@ -51,7 +51,10 @@ fn trains_from_a_dataset_folder() {
         ..TrainConfig::quick()
     };
     let report = train(&cfg, &ds_dir, &model_dir, Progress::Hidden).expect("trains");
-    assert_eq!(report.primitives, 4, "2 successful episodes × 2 primitives");
+    // Two successful episodes of one task: the second is held out for validation, the
+    // first is cut into the primitives.
+    assert_eq!(report.primitives, 2, "1 training episode × 2 primitives");
+    assert_eq!(m_validation(&model_dir), vec![2]);
     let model = Model::load(
         &model_dir,
         &Expectation {
@@ -74,4 +77,14 @@ fn trains_from_a_dataset_folder() {
     let err = train(&none, &ds_dir, &root.join("m2"), Progress::Hidden).expect_err("no episode");
     assert!(err.to_string().contains("no episode"), "{err}");
     let _ = std::fs::remove_dir_all(&root);
+}
+
+/// The held-out episodes a model directory's manifest lists.
+fn m_validation(dir: &std::path::Path) -> Vec<usize> {
+    Model::load(dir, &Expectation::default())
+        .expect("loads")
+        .manifest()
+        .dataset
+        .validation_episodes
+        .clone()
 }
