@@ -182,6 +182,13 @@ pub enum LinkNote {
     },
 }
 
+impl LinkNote {
+    /// Whether this note reports a lost link.
+    pub fn is_lost(&self) -> bool {
+        matches!(self, LinkNote::Lost { .. })
+    }
+}
+
 /// The host cycle's timing.
 #[derive(Debug, Clone, Default)]
 pub struct CycleTiming {
@@ -440,6 +447,10 @@ impl PairLinks {
             .find(|s| s.arm == arm && s.board == board)
     }
 
+    fn none_ready(&self) -> bool {
+        self.status.iter().all(|s| !s.ready)
+    }
+
     fn complete(&self) -> bool {
         let mut any = false;
         for s in &self.status {
@@ -466,7 +477,9 @@ impl PairLinks {
     /// after the first one. Returns what happened to the links meanwhile.
     pub async fn next_cycle(&mut self) -> Result<Vec<LinkNote>, HostError> {
         loop {
-            if self.complete() {
+            if self.complete() || (self.notes.iter().any(LinkNote::is_lost) && self.none_ready()) {
+                // Every board heard from, or every board lost: nothing more to wait for (a
+                // board task that gives up reconnecting later must not hide the loss).
                 break;
             }
             let limit = match self.cycle_start {
