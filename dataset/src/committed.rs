@@ -68,7 +68,7 @@ pub(crate) fn open(root: &Path) -> Result<Committed, DatasetError> {
     let episodes_file =
         File::open(&episodes_path).map_err(|e| DatasetError::io(&episodes_path, e))?;
     let tasks = meta::read_tasks(&root.join(TASKS_PATH))?;
-    let rows = meta::read_episodes(&episodes_path, episodes_file, &tasks)?;
+    let rows = meta::read_episodes(&episodes_path, episodes_file, &tasks, spec.joints())?;
 
     if info_totals.episodes > rows.len() as u64 {
         return Err(DatasetError::invalid(

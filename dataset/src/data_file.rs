@@ -10,7 +10,6 @@ use arrow_schema::{DataType, Field, Schema};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::arrow::ArrowWriter;
 use parquet::file::metadata::KeyValue;
-use parquet::file::properties::WriterProperties;
 use parquet::file::reader::{FileReader, SerializedFileReader};
 use parquet::schema::types::ColumnPath;
 
@@ -126,7 +125,7 @@ pub(crate) fn write(
     let batch = RecordBatch::try_new(schema.clone(), arrays).map_err(arrow_err)?;
     // Dictionary encoding only where values repeat (constant per file); float telemetry
     // and counters would only pay for a failed dictionary attempt.
-    let props = WriterProperties::builder()
+    let props = crate::meta::parquet_properties()
         .set_dictionary_enabled(false)
         .set_column_dictionary_enabled(ColumnPath::from(EPISODE_INDEX), true)
         .set_column_dictionary_enabled(ColumnPath::from(TASK_INDEX), true)

@@ -3,9 +3,11 @@
 //!
 //! ```text
 //! <dataset>/meta/info.json                        codebase_version "v3.0", robot_type, fps, features
-//! <dataset>/meta/stats.json                       per feature: min, max, mean, std, count
+//! <dataset>/meta/stats.json                       per feature: min, max, mean, std, count,
+//!                                                 q01, q10, q50, q90, q99
 //! <dataset>/meta/tasks.parquet                    task_index, task
-//! <dataset>/meta/episodes/chunk-000/file-000.parquet   one row per committed episode
+//! <dataset>/meta/episodes/chunk-000/file-000.parquet   one row per committed episode, with
+//!                                                 its statistics (stats/<feature>/<stat>)
 //! <dataset>/data/chunk-CCC/file-FFF.parquet       one file per episode (episode = 1000·C + F)
 //! ```
 //!
@@ -18,7 +20,8 @@
 //! * Read: [`Dataset::open`] → [`Dataset::episodes`] → [`Dataset::load`].
 //! * Identify: [`dataset_hash`].
 //!
-//! Every file is written to a temporary sibling, fsynced and renamed; the episodes table is
+//! Every Parquet file is Snappy-compressed (LeRobot's codec). Every file is written to a
+//! temporary sibling, fsynced and renamed; the episodes table is
 //! the commit record. See `docs/dataset.md` for the crash analysis.
 //!
 //! [LeRobotDataset v3.0]: https://huggingface.co/docs/lerobot/lerobot-dataset-v3
@@ -41,5 +44,5 @@ pub use error::DatasetError;
 pub use hash::dataset_hash;
 pub use reader::{Dataset, Episode, EpisodeMeta};
 pub use spec::DatasetSpec;
-pub use stats::FeatureStats;
+pub use stats::{FeatureStats, QUANTILES};
 pub use writer::{DatasetWriter, EpisodeWriter, Tick, TEST_PAUSE_ENV, TEST_PAUSE_MARKER};

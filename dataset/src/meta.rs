@@ -7,21 +7,36 @@ use std::fs::File;
 use std::path::Path;
 use std::sync::Arc;
 
-use arrow_array::builder::{ListBuilder, StringBuilder};
-use arrow_array::{Array, ArrayRef, Int64Array, ListArray, RecordBatch, StringArray};
+use arrow_array::builder::{Float64Builder, Int64Builder, ListBuilder, StringBuilder};
+use arrow_array::{Array, ArrayRef, Float64Array, Int64Array, ListArray, RecordBatch, StringArray};
 use arrow_schema::{DataType, Field, Schema};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::arrow::ArrowWriter;
+use parquet::basic::Compression;
+use parquet::file::properties::{WriterProperties, WriterPropertiesBuilder};
 
 use crate::atomic::write_atomic;
 use crate::error::DatasetError;
 use crate::layout::{chunk_file, EPISODE_INDEX, TASK_INDEX};
+use crate::stats::{widths, Stats, LIST_STATS};
 
 /// Episodes-table column: the episode's outcome (HPM's own, next to LeRobot's columns).
 pub(crate) const OUTCOME: &str = "hpm/outcome";
 
+/// Writer properties of every Parquet file: Snappy, LeRobot's codec (its writers pass
+/// `compression="snappy"` to pyarrow).
+pub(crate) fn parquet_properties() -> WriterPropertiesBuilder {
+    WriterProperties::builder().set_compression(Compression::SNAPPY)
+}
+
+/// Name of the episodes-table column holding statistic `stat` of `feature` for each
+/// episode, as LeRobot's `flatten_dict({"stats": ...})` names it.
+pub(crate) fn stats_column(feature: &str, stat: &str) -> String {
+    format!("stats/{feature}/{stat}")
+}
+
 /// One committed episode as the episodes table records it.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub(crate) struct EpisodeRow {
     /// Episode index (= row of the table = data file number).
     pub index: usize,
@@ -33,6 +48,9 @@ pub(crate) struct EpisodeRow {
     pub from_index: usize,
     /// Outcome label given at commit.
     pub outcome: String,
+    /// The episode's own statistics (`stats/<feature>/<stat>` columns); `None` only when
+    /// read from a table written before those columns existed.
+    pub stats: Option<Stats>,
 }
 
 /// Writes `meta/tasks.parquet` atomically: columns `task_index`, `task`, with pandas
@@ -85,11 +103,14 @@ pub(crate) fn read_tasks(path: &Path) -> Result<Vec<String>, DatasetError> {
     Ok(tasks)
 }
 
-/// Writes the episodes table atomically with LeRobot v3's columns plus [`OUTCOME`].
+/// Writes the episodes table atomically with LeRobot v3's columns, each episode's
+/// statistics for `joints` joints (`stats/<feature>/<stat>`: list of float64, `count` a
+/// list of one int64) and [`OUTCOME`]. Every row must carry its statistics.
 pub(crate) fn write_episodes(
     path: &Path,
     rows: &[EpisodeRow],
     tasks: &[String],
+    joints: usize,
 ) -> Result<(), DatasetError> {
     let ints = |f: &dyn Fn(&EpisodeRow) -> usize| -> ArrayRef {
         Arc::new(Int64Array::from_iter_values(
@@ -122,7 +143,7 @@ pub(crate) fn write_episodes(
         int("meta/episodes/file_index"),
         Field::new(OUTCOME, DataType::Utf8, true),
     ]);
-    let columns: Vec<ArrayRef> = vec![
+    let mut columns: Vec<ArrayRef> = vec![
         ints(&|r| r.index),
         task_lists,
         ints(&|r| r.length),
@@ -136,7 +157,104 @@ pub(crate) fn write_episodes(
             rows.iter().map(|r| &r.outcome),
         )),
     ];
-    write_table(path, schema, columns)
+    let mut fields: Vec<Field> = schema.fields().iter().map(|f| f.as_ref().clone()).collect();
+    let stats: Vec<&Stats> = rows
+        .iter()
+        .map(|r| {
+            r.stats.as_ref().ok_or_else(|| {
+                DatasetError::invalid(path, "stats", format!("episode {} has none", r.index))
+            })
+        })
+        .collect::<Result<_, _>>()?;
+    for (feature, _) in widths(joints) {
+        for stat in LIST_STATS {
+            let mut lists = ListBuilder::new(Float64Builder::new());
+            for s in &stats {
+                lists
+                    .values()
+                    .append_slice(&s.list(feature, stat).unwrap_or_default());
+                lists.append(true);
+            }
+            let array: ArrayRef = Arc::new(lists.finish());
+            fields.push(Field::new(
+                stats_column(feature, stat),
+                array.data_type().clone(),
+                true,
+            ));
+            columns.push(array);
+            if stat == "std" {
+                let mut counts = ListBuilder::new(Int64Builder::new());
+                for s in &stats {
+                    counts.values().append_value(s.count() as i64);
+                    counts.append(true);
+                }
+                let array: ArrayRef = Arc::new(counts.finish());
+                fields.push(Field::new(
+                    stats_column(feature, "count"),
+                    array.data_type().clone(),
+                    true,
+                ));
+                columns.push(array);
+            }
+        }
+    }
+    write_table(path, Schema::new(fields), columns)
+}
+
+/// Episode `row`'s statistics from the `stats/...` columns of `batch` (row `r` of it).
+fn row_stats(
+    path: &Path,
+    batch: &RecordBatch,
+    r: usize,
+    row: usize,
+    joints: usize,
+) -> Result<Stats, DatasetError> {
+    let cell = |feature: &str, stat: &str| -> Result<ArrayRef, DatasetError> {
+        let name = stats_column(feature, stat);
+        let list = batch
+            .column_by_name(&name)
+            .and_then(|c| c.as_any().downcast_ref::<ListArray>())
+            .filter(|c| c.is_valid(r))
+            .ok_or_else(|| {
+                DatasetError::invalid(
+                    path,
+                    format!("{name} row {row}"),
+                    "missing, null or not a list",
+                )
+            })?;
+        Ok(list.value(r))
+    };
+    let list = |feature: &'static str, stat: &'static str, width: usize| {
+        let values = cell(feature, stat)?;
+        match values.as_any().downcast_ref::<Float64Array>() {
+            Some(v) if v.len() == width && v.null_count() == 0 => Ok(v.values().to_vec()),
+            _ => Err(DatasetError::invalid(
+                path,
+                format!("{} row {row}", stats_column(feature, stat)),
+                format!(
+                    "expected {width} float64 values, found {} of {}",
+                    values.len(),
+                    values.data_type()
+                ),
+            )),
+        }
+    };
+    let count = |feature: &'static str| {
+        let values = cell(feature, "count")?;
+        match values.as_any().downcast_ref::<Int64Array>() {
+            Some(v) if v.len() == 1 && v.null_count() == 0 && v.value(0) >= 0 => {
+                Ok(v.value(0) as u64)
+            }
+            _ => Err(DatasetError::invalid(
+                path,
+                format!("{} row {row}", stats_column(feature, "count")),
+                format!("expected [n] (int64), found {values:?}"),
+            )),
+        }
+    };
+    Stats::from_lookup(joints, list, count, |field, problem| {
+        DatasetError::invalid(path, format!("stats/{field} row {row}"), problem)
+    })
 }
 
 /// Reads and checks the episodes table against the task list: rows in episode order,
@@ -146,9 +264,13 @@ pub(crate) fn read_episodes(
     path: &Path,
     file: File,
     tasks: &[String],
+    joints: usize,
 ) -> Result<Vec<EpisodeRow>, DatasetError> {
     let mut rows: Vec<EpisodeRow> = Vec::new();
+    let probe = stats_column(crate::layout::STATE, "mean");
     for batch in read_table(path, file)? {
+        // Tables written before per-episode statistics have none of their columns.
+        let has_stats = batch.column_by_name(&probe).is_some();
         let episode = int_column(path, &batch, EPISODE_INDEX)?;
         let length = int_column(path, &batch, "length")?;
         let chunk = int_column(path, &batch, "data/chunk_index")?;
@@ -210,12 +332,26 @@ pub(crate) fn read_episodes(
                     format!("{task:?} is not in meta/tasks.parquet"),
                 )
             })?;
+            let stats = if has_stats {
+                let stats = row_stats(path, &batch, r, index, joints)?;
+                if stats.count() != length.value(r) as u64 {
+                    return Err(DatasetError::invalid(
+                        path,
+                        format!("{} row {index}", stats_column(EPISODE_INDEX, "count")),
+                        format!("[{}], but length is {}", stats.count(), length.value(r)),
+                    ));
+                }
+                Some(stats)
+            } else {
+                None
+            };
             rows.push(EpisodeRow {
                 index,
                 task_index,
                 length: length.value(r) as usize,
                 from_index,
                 outcome: outcome.value(r).to_string(),
+                stats,
             });
         }
     }
@@ -231,7 +367,8 @@ fn write_table(path: &Path, schema: Schema, columns: Vec<ArrayRef>) -> Result<()
             source,
         })?;
     write_atomic(path, |file| {
-        let mut writer = ArrowWriter::try_new(&mut *file, schema, None)
+        let props = parquet_properties().build();
+        let mut writer = ArrowWriter::try_new(&mut *file, schema, Some(props))
             .map_err(|e| DatasetError::parquet(path, e))?;
         writer
             .write(&batch)

@@ -104,6 +104,17 @@ impl Dataset {
         self.stats.as_ref()
     }
 
+    /// Episode `episode`'s own statistics per feature, from the episodes table's
+    /// `stats/<feature>/<stat>` columns; `None` for an unknown episode or a table written
+    /// before those columns existed (the next writer adds them).
+    pub fn episode_stats(&self, episode: usize) -> Option<BTreeMap<String, FeatureStats>> {
+        self.committed
+            .rows
+            .get(episode)
+            .and_then(|r| r.stats.as_ref())
+            .map(|s| s.public())
+    }
+
     /// Path of episode `episode`'s data file.
     pub fn data_path(&self, episode: usize) -> PathBuf {
         committed::data_path(&self.root, episode)

@@ -1,6 +1,7 @@
 //! What a reopening writer does about a crash: remove its own temporary files, adopt a data
 //! file that was renamed into place but never listed (crash between the data rename and the
-//! episodes-table update), and rewrite `stats.json`/`info.json` if they lag the table.
+//! episodes-table update), and rewrite `stats.json`/`info.json` if they lag the table. A
+//! table written before per-episode statistics gets them, computed from its data files.
 //!
 //! Decision: the unlisted file is **adopted**, not ignored. It was fsynced before its rename,
 //! so it is complete, and it carries its task and outcome in Parquet key-value metadata; LeRobot
@@ -37,19 +38,23 @@ pub(crate) fn recover(
         None => None,
     };
     remove_temp_files(&writer.root)?;
-    if !stats_current {
+    // An episodes table written before per-episode statistics: compute them from the data.
+    let mut table_stale = false;
+    for row in writer.rows.iter_mut().filter(|r| r.stats.is_none()) {
+        let path = crate::committed::data_path(&writer.root, row.index);
+        let file = data_file::read(&path, joints)?;
+        let placement = Placement {
+            episode: row.index,
+            task_index: row.task_index,
+            from_index: row.from_index,
+        };
+        row.stats = Some(Stats::of_episode(joints, &file.columns, placement));
+        table_stale = true;
+    }
+    if !stats_current || table_stale {
         writer.stats = Stats::empty(joints);
-        for row in &writer.rows {
-            let path = crate::committed::data_path(&writer.root, row.index);
-            let file = data_file::read(&path, joints)?;
-            let placement = Placement {
-                episode: row.index,
-                task_index: row.task_index,
-                from_index: row.from_index,
-            };
-            writer
-                .stats
-                .merge(&Stats::of_episode(joints, &file.columns, placement));
+        for stats in writer.rows.iter().filter_map(|r| r.stats.as_ref()) {
+            writer.stats.merge(stats);
         }
     }
     match adopted {
@@ -58,18 +63,19 @@ pub(crate) fn recover(
             if new_task {
                 writer.tasks.push(task);
             }
+            let stats = Stats::of_episode(joints, &file.columns, file.placement);
+            writer.stats.merge(&stats);
             writer.rows.push(EpisodeRow {
                 index: file.placement.episode,
                 task_index: file.placement.task_index,
                 length: file.columns.len(),
                 from_index: file.placement.from_index,
                 outcome,
+                stats: Some(stats),
             });
-            writer
-                .stats
-                .merge(&Stats::of_episode(joints, &file.columns, file.placement));
             writer.write_meta(new_task)
         }
+        None if table_stale => writer.write_meta(false),
         None if !stats_current || info_totals != writer.totals() => writer.write_derived(),
         None => Ok(()),
     }

@@ -92,8 +92,14 @@ impl DatasetWriter {
             }
             create_empty(&root, spec)?;
         }
+        // Another robot, joint set or rate is named as such before any table is parsed
+        // against the spec in info.json.
+        if let Some(info) = read_info_bytes(&root)? {
+            let info_path = root.join(INFO_PATH);
+            let (found, _) = crate::spec::parse_info(&info_path, &info)?;
+            check_same_spec(&info_path, &found, spec)?;
+        }
         let committed = committed::open(&root)?;
-        check_same_spec(&root.join(INFO_PATH), &committed.spec, spec)?;
         let stats_current = committed.stats.is_some();
         let info_totals = committed.info_totals;
         let mut writer = Self {
@@ -168,7 +174,12 @@ impl DatasetWriter {
         if tasks_changed {
             meta::write_tasks(&self.root.join(TASKS_PATH), &self.tasks)?;
         }
-        meta::write_episodes(&self.root.join(EPISODES_PATH), &self.rows, &self.tasks)?;
+        meta::write_episodes(
+            &self.root.join(EPISODES_PATH),
+            &self.rows,
+            &self.tasks,
+            self.spec.joints(),
+        )?;
         self.write_derived()
     }
 
@@ -208,18 +219,25 @@ impl DatasetWriter {
         if known.is_none() {
             self.tasks.push(task.to_string());
         }
+        let episode_stats = Stats::of_episode(self.spec.joints(), columns, placement);
         self.rows.push(EpisodeRow {
             index: episode,
             task_index: placement.task_index,
             length: columns.len(),
             from_index: placement.from_index,
             outcome: outcome.to_string(),
+            stats: Some(episode_stats.clone()),
         });
         let tables = (|| {
             if known.is_none() {
                 meta::write_tasks(&self.root.join(TASKS_PATH), &self.tasks)?;
             }
-            meta::write_episodes(&self.root.join(EPISODES_PATH), &self.rows, &self.tasks)
+            meta::write_episodes(
+                &self.root.join(EPISODES_PATH),
+                &self.rows,
+                &self.tasks,
+                self.spec.joints(),
+            )
         })();
         if let Err(e) = tables {
             // Not committed: undo in memory and remove the data file so no later open adopts
@@ -233,8 +251,7 @@ impl DatasetWriter {
             return Err(e);
         }
         // Committed. A failure below leaves stats/info stale; the next open repairs them.
-        self.stats
-            .merge(&Stats::of_episode(self.spec.joints(), columns, placement));
+        self.stats.merge(&episode_stats);
         self.write_derived()?;
         Ok(episode)
     }
@@ -367,7 +384,7 @@ fn lock_folder(root: &Path) -> Result<File, DatasetError> {
 /// was never a complete dataset.
 fn create_empty(root: &Path, spec: &DatasetSpec) -> Result<(), DatasetError> {
     meta::write_tasks(&root.join(TASKS_PATH), &[])?;
-    meta::write_episodes(&root.join(EPISODES_PATH), &[], &[])?;
+    meta::write_episodes(&root.join(EPISODES_PATH), &[], &[], spec.joints())?;
     write_bytes_atomic(
         &root.join(STATS_PATH),
         Stats::empty(spec.joints()).to_json().as_bytes(),

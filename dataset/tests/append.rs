@@ -107,3 +107,63 @@ fn a_second_writer_is_refused_while_the_first_is_open() {
     drop(first);
     assert!(DatasetWriter::create_or_open(dir.path(), &spec()).is_ok());
 }
+
+#[test]
+fn a_dataset_recorded_before_quantiles_and_episode_stats_gets_them_on_reopen() {
+    use arrow_array::RecordBatch;
+    use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+    use parquet::arrow::ArrowWriter;
+    let dir = temp_dir();
+    let mut writer = DatasetWriter::create_or_open(dir.path(), &spec()).unwrap();
+    record(&mut writer, "a", "success", 1, 300);
+    record(&mut writer, "b", "failure", 2, 200);
+    drop(writer);
+    let want_stats = std::fs::read(dir.path().join("meta/stats.json")).unwrap();
+    let want = Dataset::open(dir.path()).unwrap();
+    let want_episode: Vec<_> = (0..2).map(|e| want.episode_stats(e).unwrap()).collect();
+
+    // Make it look like an older recording: episodes table without the `stats/` columns,
+    // stats.json without quantiles.
+    let table = dir.path().join("meta/episodes/chunk-000/file-000.parquet");
+    let reader = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(&table).unwrap())
+        .unwrap()
+        .build()
+        .unwrap();
+    let batch = reader.map(|b| b.unwrap()).next().unwrap();
+    let keep: Vec<usize> = (0..batch.num_columns())
+        .filter(|&i| !batch.schema().field(i).name().starts_with("stats/"))
+        .collect();
+    let old: RecordBatch = batch.project(&keep).unwrap();
+    let mut out =
+        ArrowWriter::try_new(std::fs::File::create(&table).unwrap(), old.schema(), None).unwrap();
+    out.write(&old).unwrap();
+    out.close().unwrap();
+    let mut stats: serde_json::Value = serde_json::from_slice(&want_stats).unwrap();
+    for feature in stats.as_object_mut().unwrap().values_mut() {
+        for q in ["q01", "q10", "q50", "q90", "q99"] {
+            feature.as_object_mut().unwrap().remove(q);
+        }
+    }
+    std::fs::write(
+        dir.path().join("meta/stats.json"),
+        serde_json::to_vec(&stats).unwrap(),
+    )
+    .unwrap();
+    let old_ds = Dataset::open(dir.path()).expect("an older dataset still reads");
+    assert!(
+        old_ds.stats().is_none(),
+        "stats.json without quantiles is stale"
+    );
+    assert!(old_ds.episode_stats(0).is_none());
+
+    drop(DatasetWriter::create_or_open(dir.path(), &spec()).unwrap());
+    let ds = Dataset::open(dir.path()).unwrap();
+    for (e, want) in want_episode.iter().enumerate() {
+        assert_eq!(&ds.episode_stats(e).expect("rebuilt"), want, "episode {e}");
+    }
+    assert_eq!(
+        std::fs::read(dir.path().join("meta/stats.json")).unwrap(),
+        want_stats,
+        "stats.json rebuilt exactly"
+    );
+}

@@ -192,7 +192,7 @@ fn meta_tables_and_stats_follow_lerobot_v3() {
     let (schema, episodes) = table("meta/episodes/chunk-000/file-000.parquet");
     let names: Vec<&str> = schema.fields().iter().map(|f| f.name().as_str()).collect();
     assert_eq!(
-        names,
+        names[..10],
         [
             "episode_index",
             "tasks",
@@ -254,15 +254,74 @@ fn meta_tables_and_stats_follow_lerobot_v3() {
 
     let info = read_json(dir.path().join("meta/info.json"));
     let stats = read_json(dir.path().join("meta/stats.json"));
-    for (name, feature) in info["features"].as_object().unwrap() {
+    let list_stats = [
+        "min", "max", "mean", "std", "q01", "q10", "q50", "q90", "q99",
+    ];
+    let features = info["features"].as_object().unwrap();
+    for (name, feature) in features {
         let width = feature["shape"][0].as_u64().unwrap() as usize;
-        for stat in ["min", "max", "mean", "std"] {
+        for stat in list_stats {
             let values = stats[name][stat]
                 .as_array()
                 .unwrap_or_else(|| panic!("{name}.{stat}"));
             assert_eq!(values.len(), width, "{name}.{stat}");
+            // The episodes table: one list of `width` float64 per episode, LeRobot's names.
+            let column = format!("stats/{name}/{stat}");
+            let lists = episodes
+                .column_by_name(&column)
+                .unwrap_or_else(|| panic!("{column} missing"))
+                .as_any()
+                .downcast_ref::<ListArray>()
+                .unwrap_or_else(|| panic!("{column} not a list"));
+            assert_eq!(lists.value_type(), DataType::Float64, "{column} item type");
+            assert_eq!((lists.value(0).len(), lists.value(1).len()), (width, width));
         }
         assert_eq!(stats[name]["count"], json!([50]), "{name}.count");
+        let counts = episodes
+            .column_by_name(&format!("stats/{name}/count"))
+            .unwrap()
+            .as_any()
+            .downcast_ref::<ListArray>()
+            .unwrap();
+        let count = |row: usize| {
+            counts
+                .value(row)
+                .as_any()
+                .downcast_ref::<Int64Array>()
+                .unwrap()
+                .values()
+                .to_vec()
+        };
+        assert_eq!((count(0), count(1)), (vec![30], vec![20]), "{name} counts");
+    }
+    // Every feature with every statistic, nothing else.
+    assert_eq!(names.len(), 10 + features.len() * (list_stats.len() + 1));
+}
+
+#[test]
+fn every_parquet_file_is_snappy_compressed() {
+    use parquet::basic::Compression;
+    use parquet::file::reader::{FileReader, SerializedFileReader};
+    let dir = temp_dir();
+    let mut writer = DatasetWriter::create_or_open(dir.path(), &spec()).unwrap();
+    record(&mut writer, "a", "success", 1, 500);
+    drop(writer);
+    for rel in [
+        "data/chunk-000/file-000.parquet",
+        "meta/episodes/chunk-000/file-000.parquet",
+        "meta/tasks.parquet",
+    ] {
+        let reader = SerializedFileReader::new(File::open(dir.path().join(rel)).unwrap()).unwrap();
+        for group in reader.metadata().row_groups() {
+            for column in group.columns() {
+                assert_eq!(
+                    column.compression(),
+                    Compression::SNAPPY,
+                    "{rel} column {}",
+                    column.column_path()
+                );
+            }
+        }
     }
 }
 

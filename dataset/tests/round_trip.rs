@@ -4,7 +4,7 @@
 mod common;
 
 use common::{bits, record, spec, temp_dir, tick, ticks};
-use dataset::{dataset_hash, Dataset, DatasetError, DatasetWriter, Tick};
+use dataset::{dataset_hash, Dataset, DatasetError, DatasetWriter, Tick, QUANTILES};
 
 #[test]
 fn values_read_back_bit_exact() {
@@ -100,6 +100,86 @@ fn stats_json_matches_the_data() {
     assert!((index.mean[0] - 499.5).abs() < 1e-9);
     assert_eq!(stats["episode_index"].max[0], 1.0);
     assert_eq!(stats.len(), 8, "features with stats: {:?}", stats.keys());
+}
+
+/// The order statistics around the `q` quantile of `values`: the values ranked just below
+/// and just above `q·n` (where a histogram estimate must fall, give or take a bin).
+fn quantile_bracket(values: &[f64], q: f64) -> (f64, f64) {
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    let rank = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len());
+    (v[rank.saturating_sub(2)], v[rank.min(v.len() - 1)])
+}
+
+#[test]
+fn quantiles_per_episode_and_merged_as_lerobot_writes_them() {
+    let dir = temp_dir();
+    let mut writer = DatasetWriter::create_or_open(dir.path(), &spec()).unwrap();
+    let (_, a) = record(&mut writer, "t", "success", 20, 3000);
+    let (_, b) = record(&mut writer, "t", "success", 21, 2000);
+    let (_, one) = record(&mut writer, "t", "failure", 22, 1);
+    drop(writer);
+    let ds = Dataset::open(dir.path()).unwrap();
+    let width = 21;
+    let column = |t: &common::Ticks, d: usize| -> Vec<f64> {
+        t.follower
+            .iter()
+            .skip(d)
+            .step_by(width)
+            .map(|&v| f64::from(v))
+            .collect()
+    };
+    let mut worst_bins = 0.0f64;
+    for (episode, t) in [(0, &a), (1, &b)] {
+        let per = ds.episode_stats(episode).expect("episode stats");
+        let state = &per["observation.state"];
+        assert_eq!(state.count as usize, t.timestamps.len());
+        for d in 0..width {
+            let values = column(t, d);
+            let bin = (state.max[d] - state.min[d]) / 5000.0;
+            for (i, (key, q)) in QUANTILES.iter().enumerate() {
+                let got = state.quantiles[i][d];
+                let (below, above) = quantile_bracket(&values, *q);
+                // The histogram estimate lies between the neighbouring order statistics,
+                // give or take the bin it interpolates in.
+                let off = ((below - got).max(got - above).max(0.0)) / bin;
+                worst_bins = worst_bins.max(off);
+                assert!(
+                    off <= 1.0,
+                    "episode {episode} dim {d} {key}: {got} outside [{below}, {above}]"
+                );
+            }
+            let q = &state.quantiles;
+            assert!(q[0][d] <= q[1][d] && q[1][d] <= q[2][d] && q[2][d] <= q[3][d]);
+            assert!(q[3][d] <= q[4][d], "quantiles ordered");
+        }
+        let frames = &per["frame_index"];
+        assert_eq!(frames.max[0], (t.timestamps.len() - 1) as f64);
+        assert_eq!(per["episode_index"].mean[0], episode as f64);
+    }
+    println!(
+        "histogram quantiles: worst {worst_bins:.2} bins outside the order statistics (bound 1)"
+    );
+    // A single tick: every quantile is the value (LeRobot's basic stats for < 2 samples).
+    let single = ds.episode_stats(2).unwrap();
+    for q in &single["observation.state"].quantiles {
+        assert_eq!(q[4], f64::from(one.follower[4]));
+    }
+    // Merged: LeRobot's envelope (min over episodes for q <= 0.5, max above).
+    let all = &ds.stats().unwrap()["observation.state"];
+    let eps: Vec<_> = (0..3).map(|e| ds.episode_stats(e).unwrap()).collect();
+    for d in 0..width {
+        for (i, (_, q)) in QUANTILES.iter().enumerate() {
+            let each = eps.iter().map(|s| s["observation.state"].quantiles[i][d]);
+            let want = if *q <= 0.5 {
+                each.fold(f64::INFINITY, f64::min)
+            } else {
+                each.fold(f64::NEG_INFINITY, f64::max)
+            };
+            assert_eq!(all.quantiles[i][d], want);
+        }
+    }
+    assert_eq!(ds.episode_stats(3), None);
 }
 
 #[test]
