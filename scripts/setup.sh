@@ -48,3 +48,32 @@ if ! have stress-ng; then
     echo "setup: stress-ng missing and cannot install it (not root or no apt); the under-load step will skip" >&2
   fi
 fi
+
+# pyarrow and numpy: the outside reader (scripts/check_dataset.py) that the dataset tests
+# open recorded datasets with. Debian 12 packages no pyarrow, so it comes from PyPI by pip;
+# pip itself (python3-pip) comes from apt when it is missing, as on a fresh Debian.
+have_pip() { have python3 && python3 -m pip --version >/dev/null 2>&1; }
+if ! python3 -c 'import pyarrow, numpy' >/dev/null 2>&1; then
+  if ! have_pip; then
+    if [ "$(id -u)" = 0 ] && have apt-get; then
+      echo "setup: installing python3 and python3-pip (apt)"
+      apt-get update -qq
+      DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends python3 python3-pip >/dev/null
+    else
+      echo "setup: python3 -m pip missing and cannot install python3-pip (not root or no apt)" >&2
+    fi
+  fi
+  if have_pip; then
+    echo "setup: installing pyarrow and numpy (pip)"
+    # A distribution's own python refuses plain `pip install` (PEP 668) unless told.
+    python3 -m pip install --quiet --disable-pip-version-check 'pyarrow>=14' numpy 2>/dev/null \
+      || python3 -m pip install --quiet --disable-pip-version-check --break-system-packages 'pyarrow>=14' numpy
+  fi
+fi
+if ! python3 -c 'import pyarrow, numpy' >/dev/null 2>&1; then
+  if [ -n "${CI:-}" ]; then
+    echo "setup: CI needs python3 with pyarrow and numpy for the outside-reader dataset test" >&2
+    exit 1
+  fi
+  echo "setup: python3 with pyarrow and numpy missing; the outside-reader dataset tests will skip" >&2
+fi
