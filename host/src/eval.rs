@@ -298,7 +298,8 @@ async fn trial(
         .gripper
         .as_ref()
         .and_then(|g| layout.names.iter().position(|n| n == &g.joint));
-    let servo_hz = f64::from(robot.boards.servo_hz);
+    // One executor cycle per telemetry frame: the recording's frame rate.
+    let frame_hz = f64::from(crate::record::frame_rate(robot));
     let coupling = Coupling::for_robot(robot);
     let limit = ReferenceLimit::for_robot(robot)
         .with_demonstrated_speed(&model.manifest().demonstrated_speed);
@@ -322,7 +323,7 @@ async fn trial(
         plan_errors: 0,
         slowed_ticks: 0,
     };
-    let ticks = (task.duration * servo_hz).round() as usize;
+    let ticks = (task.duration * frame_hz).round() as usize;
     let mut episode = writer.map(|w| w.begin_episode(&task.name));
     let (mut f, mut l, mut c) = (Vec::new(), Vec::new(), Vec::new());
     let mut done = 0usize;
@@ -339,7 +340,7 @@ async fn trial(
             }
             if let Some(tr) = trace.as_deref_mut() {
                 if done.is_multiple_of(model.manifest().decimation.max(1)) {
-                    tr.push((done as f64 / servo_hz, exec.proportions.clone()));
+                    tr.push((done as f64 / frame_hz, exec.proportions.clone()));
                 }
             }
             if let Some(ep) = episode.as_mut() {
@@ -347,7 +348,7 @@ async fn trial(
                 exec.leader.write_flat(&mut l);
                 exec.coupling.write_follower_command(&mut c);
                 let tick = Tick {
-                    timestamp: done as f64 / servo_hz,
+                    timestamp: done as f64 / frame_hz,
                     follower: &f,
                     leader: &l,
                     command: &c,
@@ -361,7 +362,7 @@ async fn trial(
         Ok(())
     }
     .await;
-    result.duration_s = done as f64 / servo_hz;
+    result.duration_s = done as f64 / frame_hz;
     // Judge the scene before the follower lets go of it (and, after a fault, before the
     // rig runs on).
     let verdict = rig.handle.outcome();

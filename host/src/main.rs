@@ -876,8 +876,20 @@ async fn record_live(
         match report {
             Ok(r) => all.suspend(|| {
                 println!(
-                    "episode {} committed: {} ticks, outcome {}, safe start {:.2} s",
-                    r.index, r.ticks, r.outcome, r.engage_s
+                    "episode {} committed: {} frames at {} fps, outcome {}, safe start {:.2} s{}",
+                    r.index,
+                    r.ticks,
+                    spec.fps,
+                    r.outcome,
+                    r.engage_s,
+                    if r.held_frames > 0 {
+                        format!(
+                            " ({} frames without telemetry hold the last values)",
+                            r.held_frames
+                        )
+                    } else {
+                        String::new()
+                    }
                 )
             }),
             Err(err) => {

@@ -435,14 +435,23 @@ async fn teleoperation_over_the_binarys_ptys() {
     stop_rig(&mut rig);
 }
 
-/// One episode through the library against a fresh lockstep rig, appended to `dir`.
-async fn record_through_library(dir: &Path, robot: &Robot, seed: u64, ticks: usize) -> Recorded {
+/// One episode of `frames` frames through the library against a fresh lockstep rig,
+/// appended to `dir`; `faults`: a `hil-mock --faults` spec (its cycles with a dropped frame
+/// are closed by the lossy deadline). Returns the frames pushed and the episode's report.
+async fn record_through_library(
+    dir: &Path,
+    robot: &Robot,
+    seed: u64,
+    frames: usize,
+    faults: Option<&str>,
+) -> (Recorded, host::record::EpisodeReport) {
     let seed = seed.to_string();
-    let mut rig = HilMock::start(
-        TASK,
-        &["--lockstep", "--ideal-current-loop", "--seed", &seed],
-    );
-    let mut links = pty_links(&rig, robot, false);
+    let mut args = vec!["--lockstep", "--ideal-current-loop", "--seed", &seed];
+    if let Some(spec) = faults {
+        args.extend(["--faults", spec]);
+    }
+    let mut rig = HilMock::start(TASK, &args);
+    let mut links = pty_links(&rig, robot, faults.is_some());
     links
         .wait_ready(Duration::from_secs(10))
         .await
@@ -457,7 +466,7 @@ async fn record_through_library(dir: &Path, robot: &Robot, seed: u64, ticks: usi
         &mut pair,
         &mut writer,
         &task.name,
-        ticks,
+        frames,
         EngageOptions::default(),
         |_, t| {
             pushed.push(t);
@@ -468,12 +477,12 @@ async fn record_through_library(dir: &Path, robot: &Robot, seed: u64, ticks: usi
     .await
     .expect("episode over ptys");
     println!(
-        "library episode {}: {} ticks, safe start {:.2} s",
-        report.index, report.ticks, report.engage_s
+        "library episode {}: {} frames ({} held), safe start {:.2} s",
+        report.index, report.ticks, report.held_frames, report.engage_s
     );
     pair.links.shutdown().await;
     stop_rig(&mut rig);
-    pushed
+    (pushed, report)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -550,7 +559,7 @@ async fn hpm_teleop_and_record_over_the_binarys_ptys() {
         println!("hpm record:\n{}", text.trim());
         for e in 0..2 {
             assert!(
-                text.contains(&format!("episode {e} committed: 1000 ticks")),
+                text.contains(&format!("episode {e} committed: 1000 frames at 1000 fps")),
                 "episode {e} committed"
             );
         }
@@ -578,7 +587,7 @@ async fn hpm_teleop_and_record_over_the_binarys_ptys() {
     }
 
     // Recording again appends; a library episode reads back to exactly what was pushed.
-    let pushed = record_through_library(&out, &robot, 21, 600).await;
+    let (pushed, _) = record_through_library(&out, &robot, 21, 600, None).await;
     let ds = dataset::Dataset::open(&out).expect("reopen");
     assert_eq!(ds.episodes().len(), 3);
     let ep = ds.load(2).expect("load episode 2");
@@ -629,3 +638,61 @@ async fn board_reset_injected_by_the_binary_is_recovered_without_motion() {
         "hil-mock reports the reset it injected: {output:#?}"
     );
 }
+
+/// Outages of the episode clock's board (follower board 1; over a pty a `loss` is silence,
+/// the port stays open): every row sits at `frame_index / fps`, and each frame whose
+/// telemetry was lost is a row holding the values last recorded, counted in `held_frames`.
+/// An outside reader (pyarrow) checks the folder.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn telemetry_outages_keep_frames_at_their_time() {
+    let _one = one_at_a_time().await;
+    let robot = robot();
+    let fps = f64::from(robot.boards.servo_hz);
+    let layout = ArmLayout::of(&robot);
+    // 5 ms outages (5 frames at 1 kHz) every 0.25 s from 1.5 s of episode time, after the
+    // safe start; the 2000 frames (2 s) recorded span at least two of them.
+    let outages: Vec<String> = (6..16)
+        .map(|i| format!("loss=follower:1@{}ms+5ms", 250 * i))
+        .collect();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let frames = 2000;
+    let (pushed, report) =
+        record_through_library(dir.path(), &robot, 23, frames, Some(&outages.join(","))).await;
+    assert_eq!(report.ticks, frames);
+    assert!(
+        report.engage_s < 1.5,
+        "the safe start ended before the first outage: {:.2} s",
+        report.engage_s
+    );
+    // Each outage of 5 ticks loses the 5 (or, at its edges, 6) frames due in it.
+    assert!(
+        (5 * 2..=6 * 10).contains(&report.held_frames),
+        "{} frames held for 2-10 outages of 5-6 frames",
+        report.held_frames
+    );
+    let ds = dataset::Dataset::open(dir.path()).expect("open");
+    assert_eq!(ds.spec().fps, fps);
+    let ep = ds.load(0).expect("load");
+    assert_eq!(ep.timestamps.len(), frames);
+    for (k, t) in ep.timestamps.iter().enumerate() {
+        assert_eq!(*t, f64::from((k as f64 / fps) as f32), "row {k} at k / fps");
+    }
+    assert_eq!(
+        pushed.follower, ep.follower,
+        "the rows pushed, held ones too, were stored"
+    );
+    // A held row repeats the row before it exactly; a fresh one never does (sensor noise).
+    let w = 3 * layout.joints();
+    let repeated = (1..frames)
+        .filter(|&k| {
+            ep.follower[k * w..(k + 1) * w] == ep.follower[(k - 1) * w..k * w]
+                && ep.leader[k * w..(k + 1) * w] == ep.leader[(k - 1) * w..k * w]
+        })
+        .count();
+    assert_eq!(
+        repeated, report.held_frames,
+        "held rows are the lost frames"
+    );
+    common::outside_reader::check(dir.path(), &["--fps", "1000", "--episodes", "1"]);
+}
+

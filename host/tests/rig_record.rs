@@ -1,5 +1,7 @@
 //! Recording two episodes of a shipped task on the emulated rig (lockstep, in process); the
-//! dataset reads back to exactly the values pushed, and recording again appends.
+//! dataset reads back to exactly the values pushed, and recording again appends. (Lost
+//! telemetry is tested over ptys, `pty_subprocess.rs`: there a link loss is silence, here it
+//! closes the in-process stream.)
 #![cfg(feature = "rig")]
 
 mod common;

@@ -82,6 +82,18 @@ pub(crate) fn validate(robot: &Robot) -> Result<(), RobotError> {
     if b.telemetry_decimation == 0 {
         return Err(c.fail("boards.telemetry_decimation", 0, "must be ≥ 1"));
     }
+    if !b.servo_hz.is_multiple_of(u32::from(b.telemetry_decimation)) {
+        // The telemetry rate is a recording's frame rate, which LeRobot stores as an integer.
+        return Err(c.fail(
+            "boards.telemetry_decimation",
+            b.telemetry_decimation,
+            format!(
+                "must divide boards.servo_hz ({}): the telemetry rate servo_hz / \
+                 telemetry_decimation is a dataset's fps, a whole number",
+                b.servo_hz
+            ),
+        ));
+    }
     if b.diagnostics_decimation == 0 {
         return Err(c.fail("boards.diagnostics_decimation", 0, "must be ≥ 1"));
     }

@@ -223,6 +223,13 @@ fn bad_values_name_file_field_and_value() {
             "[100, 10000]",
         ),
         (
+            "boards.telemetry_decimation",
+            I(3),
+            "boards.telemetry_decimation",
+            "3",
+            "must divide boards.servo_hz (1000)",
+        ),
+        (
             "boards.watchdog_timeout_ms",
             I(0),
             "boards.watchdog_timeout_ms",

@@ -302,11 +302,14 @@ impl Endpoint {
         }
     }
 
-    /// Pulls the cable: an in-process stream is closed (the host reads end of file); a pty
-    /// stays open but silent (the rig loop drops its bytes).
+    /// Pulls the cable: an in-process stream is closed (the host reads end of file) and a
+    /// new generation begins, so bytes still in flight from the old stream are refused; a
+    /// pty stays open but silent (the rig loop drops its bytes while the link is lost) and
+    /// keeps its generation (its reader tags every byte with generation 0: the host's bytes
+    /// after the outage are the same stream's).
     pub fn unplug(&mut self) {
-        self.generation = self.generation.wrapping_add(1);
         if let EndKind::InProcess { stream, .. } = &mut self.kind {
+            self.generation = self.generation.wrapping_add(1);
             *stream = None;
         }
     }

@@ -3,6 +3,7 @@
 
 pub mod hil_mock;
 pub mod lerobot;
+pub mod outside_reader;
 pub mod readback;
 pub mod reset;
 #[cfg(feature = "rig")]
