@@ -9,6 +9,7 @@ use super::{eval, record, train, train_config, EvalJob, RigArgs};
 use anyhow::{Context, Result};
 use clap::Args;
 use host::report::{markdown_table, plot_proportions, plot_rates, Cell, Table};
+use learn::model::PlannerKind;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -26,10 +27,10 @@ const TARGET_TASKS: [(&str, &str); 2] = [
     ("validation-right-to-left", "right-to-left"),
     ("validation-two-object", "two-object"),
 ];
-/// The four planners, in the paper's row order.
-/// The planners evaluated, in report order; `replay` (no model: the stored demonstration's
-/// leader replayed) is the ceiling of what the rig allows with that demonstration.
-const PLANNERS: [&str; 5] = ["baseline", "learning", "sampling", "playback", "replay"];
+/// The planners evaluated, in the paper's row order; `replay` (no model: the stored
+/// demonstration's leader replayed) is the ceiling of what the rig allows with that
+/// demonstration.
+const PLANNERS: [PlannerKind; 5] = PlannerKind::ALL;
 
 /// Options of `hpm demo`.
 #[derive(Args, Debug, Clone)]
@@ -38,7 +39,7 @@ pub struct DemoArgs {
     #[arg(long, default_value = "demo-out")]
     out: PathBuf,
     /// Model sizes: `quick` (small networks) or `paper` (the paper's sizes; hours).
-    #[arg(long, default_value = "quick")]
+    #[arg(long, default_value = "quick", value_parser = host::setup::preset_parser())]
     preset: String,
     /// Tiny networks, one demonstration per task, two trials per cell and the ideal current
     /// loop: checks that the whole pipeline is wired (CI), says nothing about the method.
@@ -162,14 +163,15 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     let mut reports = Vec::new();
     let mut traces = Vec::new();
     for ((task, _), model) in TARGET_TASKS.iter().zip(&models) {
-        for planner in PLANNERS {
+        for kind in PLANNERS {
+            let planner = kind.name();
             println!("[3/4] evaluating {planner} on {task}: {trials} trials");
             let job = EvalJob {
                 robot: args.robot.clone(),
                 task: PathBuf::from(format!("tasks/{task}.toml")),
                 variant: Some("execution".into()),
                 model: model.clone(),
-                planner: planner.into(),
+                planner: kind,
                 trials,
                 seed: args.seed.wrapping_mul(1_000_003).wrapping_add(7),
                 ideal_current_loop: args.ideal_current_loop,
@@ -190,13 +192,14 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     let columns: Vec<String> = TARGET_TASKS.iter().map(|t| t.1.to_string()).collect();
     let table: Table = PLANNERS
         .iter()
-        .map(|p| {
+        .map(|kind| {
+            let p = kind.name();
             let cells = TARGET_TASKS
                 .iter()
                 .map(|(task, _)| {
                     reports
                         .iter()
-                        .find(|r| r.planner == *p && r.task == *task)
+                        .find(|r| r.planner == p && r.task == *task)
                         .map(|r| Cell {
                             successes: r.successes,
                             trials: r.trials,

@@ -83,10 +83,10 @@ enum Cmd {
         #[arg(long, default_value_t = 7)]
         joints: usize,
         /// Servo / stream rate, Hz.
-        #[arg(long, default_value_t = 1000.0)]
+        #[arg(long, default_value_t = 1000.0, value_parser = host::setup::positive_number)]
         rate_hz: f64,
-        /// UART baud rate.
-        #[arg(long, default_value_t = 3_000_000.0)]
+        /// UART baud rate, bit/s.
+        #[arg(long, default_value_t = 3_000_000.0, value_parser = host::setup::positive_number)]
         baud: f64,
     },
     /// Bilateral teleoperation: leader ⇄ follower every servo tick, until Ctrl-C (or
@@ -99,7 +99,7 @@ enum Cmd {
         task: PathBuf,
         /// Stop after this many seconds of coupled teleoperation (rig default: the task's
         /// duration; hardware default: until Ctrl-C).
-        #[arg(long)]
+        #[arg(long, value_parser = host::setup::positive_seconds)]
         duration: Option<f64>,
         /// Live view in Foxglove (build feature `foxglove`): serve the Foxglove WebSocket
         /// on ADDR (default 127.0.0.1:8765, this machine only).
@@ -120,7 +120,7 @@ enum Cmd {
         #[arg(long, default_value = "datasets/demos")]
         out: PathBuf,
         /// Episode length, s (default: the task's duration).
-        #[arg(long)]
+        #[arg(long, value_parser = host::setup::positive_seconds)]
         duration: Option<f64>,
         /// Live view in Foxglove (build feature `foxglove`): serve the Foxglove WebSocket
         /// on ADDR (default 127.0.0.1:8765, this machine only).
@@ -147,7 +147,7 @@ enum Cmd {
         #[arg(long)]
         out: PathBuf,
         /// Sizes and hyperparameters: `quick` (small, minutes) or `paper` (the paper's sizes).
-        #[arg(long, default_value = "quick")]
+        #[arg(long, default_value = "quick", value_parser = host::setup::preset_parser())]
         preset: String,
         /// TOML file overriding any field of the preset (see `learn::train::TrainConfig`).
         #[arg(long)]
@@ -179,9 +179,9 @@ enum Cmd {
         /// Model folder (`hpm train --out`).
         #[arg(long)]
         model: PathBuf,
-        /// Planner: baseline, learning, sampling or playback.
-        #[arg(long, default_value = "sampling")]
-        planner: String,
+        /// Planner (`replay`: no model, the recorded leader replayed).
+        #[arg(long, default_value = "sampling", value_parser = host::setup::planner_parser())]
+        planner: learn::model::PlannerKind,
         /// Trials.
         #[arg(long, default_value_t = 20)]
         trials: usize,
@@ -220,7 +220,7 @@ enum Cmd {
         #[arg(long, default_value = "tasks/pick-place-right-to-left.toml")]
         task: PathBuf,
         /// Measurement window, s.
-        #[arg(long, default_value_t = 1.0)]
+        #[arg(long, default_value_t = 1.0, value_parser = host::setup::positive_seconds)]
         window: f64,
     },
     /// Host loop timing: lateness of command ticks and round-trip latency from echoed
@@ -232,7 +232,7 @@ enum Cmd {
         #[arg(long, default_value = "tasks/pick-place-right-to-left.toml")]
         task: PathBuf,
         /// Seconds of coupled operation measured.
-        #[arg(long, default_value_t = 5.0)]
+        #[arg(long, default_value_t = 5.0, value_parser = host::setup::positive_seconds)]
         seconds: f64,
     },
 }
@@ -661,7 +661,8 @@ async fn teleop(
     live: Option<SocketAddr>,
 ) -> Result<()> {
     let stop = ctrl_c_flag();
-    let task_info = TaskInfo::load(locate(&task)).ok();
+    // A bad task file is an error before anything connects, on hardware too.
+    let task_info = TaskInfo::load(locate(&task)).context("--task")?;
     let mut setup = Setup::open(&args, &task, args.seed).await?;
     setup
         .links
@@ -677,10 +678,7 @@ async fn teleop(
         }
     };
     live.status(&pair, 0.0);
-    let limit = duration.or_else(|| {
-        rig.present()
-            .then(|| task_info.as_ref().map_or(10.0, |t| t.duration))
-    });
+    let limit = duration.or_else(|| rig.present().then_some(task_info.duration));
     info!(
         "{}: {} boards per arm; engaging",
         robot.name,
@@ -1106,7 +1104,7 @@ struct EvalJob {
     task: PathBuf,
     variant: Option<String>,
     model: PathBuf,
-    planner: String,
+    planner: learn::model::PlannerKind,
     trials: usize,
     seed: u64,
     ideal_current_loop: bool,
@@ -1128,7 +1126,7 @@ async fn eval(
     let task_path = locate(&job.task);
     let task = hil_mock::task::Task::load(&task_path)
         .with_context(|| format!("reading task file {}", task_path.display()))?;
-    let planner: learn::model::PlannerKind = job.planner.parse().context("--planner")?;
+    let planner = job.planner;
     let model = learn::model::Model::load(
         &job.model,
         &learn::model::Expectation {
@@ -1154,13 +1152,15 @@ async fn eval(
         ProgressStyle::with_template("{bar:30} {pos}/{len} trials  {msg}  {elapsed_precise}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    bar.set_message(format!("{} / {}", config.task.name, job.planner));
+    bar.set_message(format!("{} / {}", config.task.name, planner.name()));
     let mut wins = 0;
     let (report, trace) = host::eval::evaluate(&config, &model, |r| {
         wins += usize::from(r.success);
         bar.set_message(format!(
             "{} / {}: {wins} successes; last {}",
-            config.task.name, job.planner, r.outcome
+            config.task.name,
+            planner.name(),
+            r.outcome
         ));
         bar.inc(1);
     })

@@ -33,9 +33,9 @@ pub struct RunArgs {
     /// Model folder (`hpm train --out`).
     #[arg(long)]
     model: PathBuf,
-    /// Planner: baseline, learning, sampling or playback.
-    #[arg(long, default_value = "sampling")]
-    planner: String,
+    /// Planner (`replay`: no model, the recorded leader replayed).
+    #[arg(long, default_value = "sampling", value_parser = host::setup::planner_parser())]
+    planner: PlannerKind,
     /// Task file (in-process rig: the scene and its success detector).
     #[arg(long, default_value = "tasks/validation-right-to-left.toml")]
     task: PathBuf,
@@ -45,7 +45,7 @@ pub struct RunArgs {
     variant: String,
     /// Stop after this many seconds of execution (rig default: the task's duration;
     /// hardware default: until Ctrl-C).
-    #[arg(long)]
+    #[arg(long, value_parser = host::setup::positive_seconds)]
     duration: Option<f64>,
     #[command(flatten)]
     sampling: SamplingArgs,
@@ -93,7 +93,7 @@ impl SamplingArgs {
 /// Runs `hpm run`.
 pub async fn run(args: RunArgs) -> Result<()> {
     let stop = ctrl_c_flag();
-    let kind: PlannerKind = args.planner.parse().context("--planner")?;
+    let kind = args.planner;
     let variant = (args.variant != "none").then_some(args.variant.as_str());
     let setup = Setup::open_autonomous(&args.rig, &args.task, args.rig.seed, variant).await?;
     drive(setup, &args, kind, stop).await
@@ -128,7 +128,7 @@ async fn drive(
         Ok(p) => p,
         Err(e) => {
             links.shutdown().await;
-            return Err(e).with_context(|| format!("building the {} planner", args.planner));
+            return Err(e).with_context(|| format!("building the {} planner", kind.name()));
         }
     };
     let servo_hz = f64::from(robot.boards.servo_hz);

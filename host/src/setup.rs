@@ -144,3 +144,45 @@ pub fn parse_port_list(s: &str) -> Vec<String> {
         .filter(|p| !p.is_empty())
         .collect()
 }
+
+/// Parses a numeric flag that must be a finite number above zero (a rate in Hz, a baud
+/// rate in bit/s): a negative, zero, NaN, infinite or non-numeric value is refused, naming
+/// the value (clap adds the flag).
+pub fn positive_number(text: &str) -> Result<f64, String> {
+    let value: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("{text:?} is not a number"))?;
+    if value.is_finite() && value > 0.0 {
+        Ok(value)
+    } else {
+        Err(format!("{value}: must be a finite number above 0"))
+    }
+}
+
+/// Parses a duration flag in seconds: a finite number above zero, at most a year
+/// (`Duration::from_secs_f64` panics on a negative or NaN value), so a bad value is refused
+/// before anything connects or moves.
+pub fn positive_seconds(text: &str) -> Result<f64, String> {
+    let value = positive_number(text).map_err(|e| format!("{e} (seconds)"))?;
+    if value <= 365.0 * 86_400.0 {
+        Ok(value)
+    } else {
+        Err(format!("{value} s: at most a year of seconds"))
+    }
+}
+
+/// `--planner`'s parser: one of the planners' names ([`learn::model::PlannerKind::name`]),
+/// listed as the flag's choices in `--help`.
+pub fn planner_parser() -> impl clap::builder::TypedValueParser<Value = learn::model::PlannerKind> {
+    use clap::builder::TypedValueParser;
+    use learn::model::PlannerKind;
+    clap::builder::PossibleValuesParser::new(PlannerKind::ALL.map(PlannerKind::name))
+        .try_map(|name| name.parse::<PlannerKind>())
+}
+
+/// `--preset`'s parser: one of the training presets' names
+/// ([`learn::train::TrainConfig::PRESETS`]), listed in `--help`.
+pub fn preset_parser() -> clap::builder::PossibleValuesParser {
+    clap::builder::PossibleValuesParser::new(learn::train::TrainConfig::PRESETS)
+}

@@ -202,6 +202,9 @@ impl TrainConfig {
         }
     }
 
+    /// The presets' names, as [`TrainConfig::preset`] takes them.
+    pub const PRESETS: [&'static str; 2] = ["paper", "quick"];
+
     /// A preset by name (`paper` or `quick`).
     pub fn preset(name: &str) -> Result<Self, crate::LearnError> {
         match name {

@@ -1,0 +1,94 @@
+//! Flags are checked before anything connects or moves: a negative, zero, NaN, infinite or
+//! non-numeric duration, window or rate, and a planner or preset that does not exist, are
+//! refused by `hpm` with an error naming the flag and the value, exit status 2 (usage), and
+//! no panic; `--help` lists the planners and presets.
+
+use std::process::{Command, Output};
+
+fn hpm(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_hpm"))
+        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
+        .args(args)
+        .output()
+        .expect("run hpm")
+}
+
+#[test]
+fn bad_numbers_and_names_are_refused_naming_the_flag() {
+    let cases: [(&[&str], &str, &str); 10] = [
+        (&["status", "--window=-1"], "--window", "-1"),
+        (&["status", "--window", "NaN"], "--window", "NaN"),
+        (&["teleop", "--duration=-5"], "--duration", "-5"),
+        (
+            &[
+                "record",
+                "--task",
+                "tasks/pick-place-right-to-left.toml",
+                "--duration",
+                "0",
+            ],
+            "--duration",
+            "0",
+        ),
+        (&["bench-link", "--seconds", "inf"], "--seconds", "inf"),
+        (
+            &["run", "--model", "none", "--duration", "soon"],
+            "--duration",
+            "soon",
+        ),
+        (&["protocol", "--rate-hz=-1000"], "--rate-hz", "-1000"),
+        (&["protocol", "--baud", "0"], "--baud", "0"),
+        (
+            &["run", "--model", "none", "--planner", "greedy"],
+            "--planner",
+            "greedy",
+        ),
+        (
+            &["train", "--out", "none", "--preset", "huge"],
+            "--preset",
+            "huge",
+        ),
+    ];
+    for (args, flag, value) in cases {
+        let out = hpm(args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        println!("hpm {args:?}: {}", err.lines().next().unwrap_or(""));
+        assert_eq!(out.status.code(), Some(2), "hpm {args:?}: {err}");
+        assert!(
+            err.contains(flag) && err.contains(value),
+            "hpm {args:?}: {err}"
+        );
+        assert!(!err.contains("panicked"), "hpm {args:?}: {err}");
+    }
+}
+
+#[test]
+fn help_lists_the_planners_and_presets() {
+    for (args, choices) in [
+        (
+            &["run", "--help"][..],
+            "baseline, learning, sampling, playback, replay",
+        ),
+        (&["train", "--help"][..], "paper, quick"),
+    ] {
+        let out = hpm(args);
+        let help = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success(), "hpm {args:?}");
+        assert!(
+            help.contains(&format!("[possible values: {choices}]")),
+            "hpm {args:?}:\n{help}"
+        );
+    }
+}
+
+#[test]
+fn teleop_refuses_a_task_file_it_cannot_read() {
+    let out = hpm(&["teleop", "--task", "tasks/no-such-task.toml"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("--task") && err.contains("tasks/no-such-task.toml"),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
+}
