@@ -394,7 +394,13 @@ struct Setup {
 
 impl Setup {
     async fn open(args: &RigArgs, task: &Path, seed: u64) -> Result<Setup> {
-        Setup::open_scene(args, task, seed, None).await
+        Setup::open_scene(args, task, seed, None, false).await
+    }
+
+    /// As [`Setup::open`], for a session that only observes (`hpm status`): boards found
+    /// latched or energised are left as found ([`LinkOptions::leave_as_found`]).
+    async fn open_observer(args: &RigArgs, task: &Path, seed: u64) -> Result<Setup> {
+        Setup::open_scene(args, task, seed, None, true).await
     }
 
     /// As [`Setup::open`], for autonomous execution: an in-process rig runs with no
@@ -406,7 +412,7 @@ impl Setup {
         seed: u64,
         variant: Option<&str>,
     ) -> Result<Setup> {
-        Setup::open_scene(args, task, seed, Some(variant)).await
+        Setup::open_scene(args, task, seed, Some(variant), false).await
     }
 
     async fn open_scene(
@@ -414,6 +420,7 @@ impl Setup {
         task: &Path,
         seed: u64,
         autonomous: Option<Option<&str>>,
+        observe_only: bool,
     ) -> Result<Setup> {
         let robot_path = locate(&args.robot);
         let robot = Robot::load(&robot_path)
@@ -495,11 +502,12 @@ impl Setup {
         )?;
         // Lockstep: the rig waits for us, so a verdict by wall-clock silence (a loaded or
         // stalled host) would change the trajectory or call a waiting rig lost.
-        let options = if (needs_rig && !args.realtime) || args.lockstep {
+        let mut options = if (needs_rig && !args.realtime) || args.lockstep {
             LinkOptions::lockstep(robot.boards.servo_hz)
         } else {
             LinkOptions::for_rate(robot.boards.servo_hz)
         };
+        options.leave_as_found = observe_only;
         let links = PairLinks::spawn(ArmLayout::of(&robot), conns, options);
         Ok(Setup {
             robot,
@@ -930,7 +938,7 @@ impl RigSlot {
 }
 
 async fn status(args: RigArgs, task: PathBuf, window: f64) -> Result<()> {
-    let mut setup = Setup::open(&args, &task, args.seed).await?;
+    let mut setup = Setup::open_observer(&args, &task, args.seed).await?;
     setup
         .links
         .wait_ready(Duration::from_secs(5))

@@ -5,7 +5,8 @@
 
 use crate::error::HostError;
 use crate::link::{
-    spawn_board, ArmSide, BoardEvent, BoardHandle, BoardRequest, BoardSpec, Connector, LinkSummary,
+    spawn_board, ArmSide, BoardEvent, BoardHandle, BoardRequest, BoardSpec, Connector, Found,
+    LinkSummary,
 };
 use crate::state::{ArmLayout, ArmState};
 use crate::timing::{Samples, Summary};
@@ -52,6 +53,9 @@ pub struct LinkOptions {
     pub clock: LinkClock,
     /// Servo rate, Hz (converts timeouts into board ticks on a lockstep rig).
     pub servo_hz: u32,
+    /// Observe-only session (`hpm status`): a board found latched or energised at first
+    /// contact is left as found ([`crate::link::board`]); reconnects Stop it regardless.
+    pub leave_as_found: bool,
 }
 
 impl LinkOptions {
@@ -67,6 +71,7 @@ impl LinkOptions {
             deadline: period * 2,
             clock: LinkClock::RealTime,
             servo_hz,
+            leave_as_found: false,
         }
     }
 
@@ -151,6 +156,11 @@ pub struct BoardStatus {
     pub missed_cycles: u64,
     /// Times the link was lost (reset or transport).
     pub losses: u32,
+    /// Mode and latched fault in the board's first telemetry of its latest session, before
+    /// the host sent it anything but Hello.
+    pub found: Option<Found>,
+    /// Left as found by an observe-only session (not Stopped, not configured).
+    pub left_as_found: bool,
     fresh: bool,
 }
 
@@ -269,6 +279,7 @@ impl PairLinks {
                 clock: options.clock,
                 progress: progress.clone(),
                 silence_frames: frames_in_silence.max(1) * others,
+                leave_as_found: options.leave_as_found,
             };
             handles.push(spawn_board(spec, connector, tx.clone()));
             status.push(BoardStatus {
@@ -280,6 +291,8 @@ impl PairLinks {
                 diagnostics: None,
                 missed_cycles: 0,
                 losses: 0,
+                found: None,
+                left_as_found: false,
                 fresh: false,
             });
         }
@@ -374,9 +387,13 @@ impl PairLinks {
                 board,
                 info,
                 reconnect,
+                found,
+                left_as_found,
             } => {
                 if let Some(s) = self.find(arm, board) {
                     s.info = Some(info);
+                    s.found = found;
+                    s.left_as_found = left_as_found;
                     s.ready = true;
                     s.telemetry = None;
                     s.fresh = false;

@@ -117,6 +117,20 @@ pub fn rig_links(
     rig: &mut InProcessRig,
     deadline: Option<std::time::Duration>,
 ) -> Result<crate::pair::PairLinks, crate::setup::SetupError> {
+    rig_links_with(robot, rig, |options| {
+        if let Some(d) = deadline {
+            options.deadline = d;
+        }
+    })
+}
+
+/// As [`rig_links`], with `adjust` applied to the link options (chosen for the rig's clock
+/// and faults) before the links are spawned.
+pub fn rig_links_with(
+    robot: &robot::Robot,
+    rig: &mut InProcessRig,
+    adjust: impl FnOnce(&mut crate::pair::LinkOptions),
+) -> Result<crate::pair::PairLinks, crate::setup::SetupError> {
     let ports =
         crate::setup::board_ports(robot, &[ArmSide::Leader, ArmSide::Follower], None, None)?;
     let conns = crate::setup::connectors(ports, crate::setup::DEFAULT_BAUD, |arm, board| {
@@ -135,9 +149,7 @@ pub fn rig_links(
         }
         Clock::RealTime => crate::pair::LinkOptions::for_rate(robot.boards.servo_hz),
     };
-    if let Some(d) = deadline {
-        options.deadline = d;
-    }
+    adjust(&mut options);
     Ok(crate::pair::PairLinks::spawn(
         crate::state::ArmLayout::of(robot),
         conns,

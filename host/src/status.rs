@@ -1,9 +1,14 @@
 //! `hpm status`: each board's mode, fault, limit flags, link statistics and loop timing,
-//! measured over a short window of streaming (commands that hold the board's own state; the
-//! boards stay Stopped, so nothing moves).
+//! measured over a short window of streaming. It only observes (its links are opened with
+//! [`crate::pair::LinkOptions::leave_as_found`]): a board found Stopped gets commands that
+//! hold its own state (it stays Stopped, nothing moves); a board found in any other mode (a
+//! latched Timeout or Fault, or energised by another host) is left exactly as found, since
+//! the link sends it no Stop, no configuration and no command ([`crate::link::board`]), so
+//! the mode and fault shown are what the board was in. Only a board that reconnects during
+//! the window is Stopped (and the table says what it was found in).
 
 use crate::error::HostError;
-use crate::link::{ArmSide, LinkSummary};
+use crate::link::{ArmSide, Found, LinkSummary};
 use crate::pair::{CycleSummary, PairLinks};
 use protocol::{Fault, LimitFlags, LoopTiming, Mode};
 use std::fmt::Write;
@@ -32,6 +37,10 @@ pub struct BoardReport {
     pub timing: Option<LoopTiming>,
     /// Cycles the board missed.
     pub missed_cycles: u64,
+    /// Mode and fault in its first telemetry, before anything but Hello was sent.
+    pub found: Option<Found>,
+    /// Left as found (not Stopped, not configured).
+    pub left_as_found: bool,
 }
 
 /// The whole status.
@@ -87,6 +96,8 @@ pub async fn collect(links: &mut PairLinks, window: Duration) -> Result<StatusRe
                 .unwrap_or_default(),
             timing: s.diagnostics.map(|d| d.timing),
             missed_cycles: s.missed_cycles,
+            found: s.found,
+            left_as_found: s.left_as_found,
         })
         .collect();
     Ok(StatusReport {
@@ -155,6 +166,22 @@ impl StatusReport {
             "host cycle: {} cycles, lateness {}, {} late, {} incomplete",
             c.cycles, c.lateness, c.late, c.incomplete
         );
+        for b in &self.boards {
+            let Some(found) = b.found.filter(|f| f.mode != Mode::Stopped) else {
+                continue;
+            };
+            let what = if b.left_as_found {
+                "left as found; the next session that arms it sends Stop first"
+            } else {
+                "Stopped by this session (it reconnected)"
+            };
+            let _ = writeln!(
+                s,
+                "{} board {}: found in {found}, {what}",
+                b.arm.name(),
+                b.board
+            );
+        }
         s
     }
 }

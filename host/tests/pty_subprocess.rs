@@ -696,3 +696,141 @@ async fn telemetry_outages_keep_frames_at_their_time() {
     common::outside_reader::check(dir.path(), &["--fps", "1000", "--episodes", "1"]);
 }
 
+/// The board lines of `hpm status`'s table: (arm, board id, mode column).
+fn status_modes(table: &str) -> Vec<(String, u8, String)> {
+    table
+        .lines()
+        .filter_map(|l| {
+            let mut cols = l.split_whitespace();
+            let arm = cols.next()?;
+            if arm != "leader" && arm != "follower" {
+                return None;
+            }
+            let id = cols.next()?.parse().ok()?;
+            let mode = cols.nth(2)?.to_string();
+            Some((arm.to_string(), id, mode))
+        })
+        .collect()
+}
+
+/// `hpm teleop` killed with SIGKILL while coupled leaves every board in Timeout (the
+/// boards' watchdog), and `hpm status` afterwards shows exactly that and changes nothing: a
+/// second `hpm status` still finds every board in Timeout. A session that controls the
+/// boards then finds them in Timeout, says so, Stops them and can arm them.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_killed_teleop_leaves_timeout_and_status_shows_it_unchanged() {
+    let _one = one_at_a_time().await;
+    let robot = robot();
+    // `--host-timeout 2`: the lockstep rig gives up waiting for a dead host after 2 s of
+    // wall time (its default is a 30 s backstop), then runs on.
+    let mut rig = HilMock::start(
+        TASK,
+        &[
+            "--lockstep",
+            "--ideal-current-loop",
+            "--seed",
+            "13",
+            "--host-timeout",
+            "2",
+        ],
+    );
+    let (lp, fp) = (
+        rig.ports(ArmSide::Leader).join(","),
+        rig.ports(ArmSide::Follower).join(","),
+    );
+    let robot_s = robot_path().to_string_lossy().into_owned();
+    let ports = [
+        "--robot",
+        robot_s.as_str(),
+        "--leader-ports",
+        lp.as_str(),
+        "--follower-ports",
+        fp.as_str(),
+        "--lockstep",
+    ];
+    let dir = tempfile::tempdir().expect("tempdir");
+    let err_path = dir.path().join("teleop.stderr");
+    let mut teleop = Command::new(env!("CARGO_BIN_EXE_hpm"))
+        .current_dir(workspace_root())
+        .arg("teleop")
+        .args(ports)
+        .args(["--duration", "600"])
+        .env("RUST_LOG", "info")
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&err_path).expect("stderr file"))
+        .spawn()
+        .expect("run hpm teleop");
+    let deadline = Instant::now() + Duration::from_secs(120);
+    loop {
+        let log = std::fs::read_to_string(&err_path).unwrap_or_default();
+        if log.contains("coupled after") {
+            break;
+        }
+        let exited = teleop.try_wait().expect("wait for hpm");
+        assert!(
+            exited.is_none() && Instant::now() < deadline,
+            "hpm teleop did not couple (exit {exited:?}):\n{log}"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    // SIGKILL: the host sends nothing more, not even Stop.
+    teleop.kill().expect("kill -9 hpm teleop");
+    let _ = teleop.wait();
+    // The rig gives up on the dead host after 2 s, then runs on: the boards' 100 ms
+    // watchdog expires in its virtual time.
+    std::thread::sleep(Duration::from_secs(3));
+
+    let mut status_args = vec!["status"];
+    status_args.extend(ports);
+    for pass in ["first", "second"] {
+        let text = hpm(&status_args, Duration::from_secs(120));
+        println!("hpm status ({pass}):\n{}", text.trim());
+        let modes = status_modes(&text);
+        assert_eq!(modes.len(), robot.boards().len() * 2, "a line per board");
+        for (arm, id, mode) in &modes {
+            assert_eq!(mode, "Timeout", "{arm} board {id} ({pass} status)");
+        }
+        let left: Vec<&str> = text
+            .lines()
+            .filter(|l| l.contains(", left as found;"))
+            .collect();
+        assert_eq!(
+            left.len(),
+            modes.len(),
+            "status says it left every board as found"
+        );
+        assert!(
+            left.iter().all(|l| l.contains("found in Timeout")),
+            "{left:?}"
+        );
+    }
+
+    // A session that controls the boards reports what it found, then Stops them.
+    let mut links = pty_links(&rig, &robot, false);
+    links
+        .wait_ready(Duration::from_secs(10))
+        .await
+        .expect("ready");
+    for s in links.boards() {
+        assert_eq!(
+            s.found.map(|f| f.mode),
+            Some(Mode::Timeout),
+            "{} board {} found as the dead host left it",
+            s.arm,
+            s.board
+        );
+        assert!(!s.left_as_found, "a controlling session Stops it");
+    }
+    let mut pair = bilateral(links, &robot);
+    pair.engage(EngageOptions::default())
+        .await
+        .expect("a new session arms boards found in Timeout");
+    assert!(
+        pair.disengage(Duration::from_secs(2)).await,
+        "both arms stop"
+    );
+    pair.links.shutdown().await;
+    stop_rig(&mut rig);
+}

@@ -11,7 +11,7 @@ use host::coupling::{Coupling, CouplingOptions, Phase};
 use host::error::HostError;
 use host::link::ArmSide;
 use host::pair::LinkNote;
-use host::rig::{rig_links, Clock, InProcessRig, LinkFaults};
+use host::rig::{rig_links_with, Clock, InProcessRig, LinkFaults};
 use protocol::Mode;
 use robot::{Chain, Robot};
 use std::path::PathBuf;
@@ -30,6 +30,16 @@ fn task_path() -> PathBuf {
 }
 
 async fn pair(seed: u64, faults: &str) -> (Robot, InProcessRig, Bilateral) {
+    pair_observing(seed, faults, false).await
+}
+
+/// As [`pair`]; `leave_as_found`: the links are those of an observe-only session
+/// (`LinkOptions::leave_as_found`, as `hpm status` opens them).
+async fn pair_observing(
+    seed: u64,
+    faults: &str,
+    leave_as_found: bool,
+) -> (Robot, InProcessRig, Bilateral) {
     let robot = Robot::load(robot_path()).expect("robot file");
     let options = RigOptions {
         seed,
@@ -39,7 +49,8 @@ async fn pair(seed: u64, faults: &str) -> (Robot, InProcessRig, Bilateral) {
         ..RigOptions::default()
     };
     let mut rig = InProcessRig::spawn(&robot_path(), &task_path(), options).expect("rig");
-    let mut links = rig_links(&robot, &mut rig, None).expect("links");
+    let mut links =
+        rig_links_with(&robot, &mut rig, |o| o.leave_as_found = leave_as_found).expect("links");
     links
         .wait_ready(Duration::from_secs(10))
         .await
@@ -106,9 +117,21 @@ async fn board_reset_is_detected_and_motion_never_resumes() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn pulled_cable_is_reported_and_reconnected_stopped() {
+    pulled_cable_case(false).await;
+}
+
+/// An observe-only session leaves boards as found only at first contact: a board that
+/// reconnects after a loss is Stopped (and configured) all the same.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_observing_session_still_stops_a_reconnected_board() {
+    pulled_cable_case(true).await;
+}
+
+async fn pulled_cable_case(leave_as_found: bool) {
     // Follower board 2's link is lost 0.3 s into the episode for 0.2 s (stream closed, a
     // fresh one handed out afterwards, as a USB cable pulled and plugged in again).
-    let (_robot, _rig, mut pair) = pair(4, "loss=follower:2@0.3s+0.2s").await;
+    let (_robot, _rig, mut pair) =
+        pair_observing(4, "loss=follower:2@0.3s+0.2s", leave_as_found).await;
     // The fault may hit during the safe start or after it: either way it must stop the pair.
     let mut err = pair.engage(EngageOptions::default()).await.err();
     for _ in 0..3000 {
@@ -155,6 +178,18 @@ async fn pulled_cable_is_reported_and_reconnected_stopped() {
     let modes: Vec<_> = pair.links.boards().iter().map(|s| s.mode()).collect();
     println!("modes after reconnect: {modes:?}");
     assert!(modes.iter().all(|m| *m == Some(Mode::Stopped)));
+    let board2 = pair
+        .links
+        .boards()
+        .iter()
+        .find(|s| s.arm == ArmSide::Follower && s.board == 2)
+        .expect("follower board 2");
+    println!("follower board 2 found on reconnect in {:?}", board2.found);
+    assert!(
+        board2.found.is_some(),
+        "what the reconnect found is reported"
+    );
+    assert!(!board2.left_as_found, "a reconnect Stops the board");
     let stats = pair
         .links
         .handles()

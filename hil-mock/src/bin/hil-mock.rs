@@ -46,6 +46,11 @@ struct Args {
     /// Skip the 20 kHz FOC emulation (torque = iq·kt·gear).
     #[arg(long)]
     ideal_current_loop: bool,
+    /// Lockstep: after this many seconds (wall) without a command from the host, stop
+    /// waiting for it and run on (a host that died behind a pty is not seen otherwise: the
+    /// rig holds the pty open). Default 30 s, far beyond any stall of a live host.
+    #[arg(long)]
+    host_timeout: Option<f64>,
     /// Stop after this much episode time, s (default: run until Ctrl-C). The episode starts
     /// when a host has armed every board; until then the arms are held at the start pose.
     #[arg(long)]
@@ -75,6 +80,12 @@ fn run(args: Args) -> anyhow::Result<()> {
     if let Some(d) = args.duration {
         anyhow::ensure!(d.is_finite() && d > 0.0, "--duration = {d}: must be > 0");
     }
+    if let Some(t) = args.host_timeout {
+        anyhow::ensure!(
+            t.is_finite() && t > 0.0,
+            "--host-timeout = {t}: must be > 0"
+        );
+    }
     let options = RigOptions {
         seed: args.seed,
         clock: if args.lockstep {
@@ -84,6 +95,10 @@ fn run(args: Args) -> anyhow::Result<()> {
         },
         link_faults,
         ideal_current_loop: args.ideal_current_loop,
+        lockstep_timeout: args.host_timeout.map_or(
+            hil_mock::rig::LOCKSTEP_HOST_BACKSTOP,
+            std::time::Duration::from_secs_f64,
+        ),
         ..RigOptions::default()
     };
     println!(

@@ -8,11 +8,22 @@
 //! [`Connector`] (or reuses the transport after a reset), handshakes and configures again,
 //! and reports [`BoardEvent::Ready`]: the board is then Stopped, and only a new
 //! [`BoardRequest::Arm`] energises it.
+//!
+//! As found: before sending anything but Hello, every session reads the board's first
+//! telemetry and reports its mode and latched fault ([`Found`], in [`BoardEvent::Ready`]);
+//! a board found in any mode but Stopped is logged as found before it is Stopped. Only an
+//! observe-only session ([`BoardSpec::leave_as_found`], `hpm status`) leaves a board it
+//! finds in another mode (Timeout or Fault latched by an earlier host, or energised by
+//! another one) exactly as found at first contact: no Stop, no Configure, no Command, and no
+//! Stop at shutdown, so it changes nothing. A reconnect after a loss always Stops and
+//! configures the board, whatever the session. A board left as found is taken over by the
+//! first Arm or Stop: Stop and the configuration, then what was asked.
 
 use super::{BoardSession, BoxIo, Connector, LinkError, LinkStats};
 use crate::pair::{LinkClock, LOCKSTEP_BACKSTOP};
 use protocol::{
-    ArmMode, BoardConfig, Command, Diagnostics, Frame, HelloAck, Telemetry, ToBoard, ToHost,
+    ArmMode, BoardConfig, Command, Diagnostics, Fault, FaultCode, Frame, HelloAck, Mode, Telemetry,
+    ToBoard, ToHost,
 };
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -71,10 +82,37 @@ pub struct BoardSpec {
     /// Lockstep: frames of the other boards after this board's last one that make it lost
     /// (`silence_timeout` of rig time).
     pub silence_frames: u64,
+    /// Observe-only session: at first contact, a board found in a mode other than Stopped
+    /// (with its configuration) is left as found. Reconnects Stop it regardless.
+    pub leave_as_found: bool,
 }
 
 /// How often a silent lockstep board task looks at the others' progress (wall).
 const LOCKSTEP_POLL: Duration = Duration::from_millis(50);
+
+/// A board's mode and latched fault as a session found them, before sending it anything
+/// but Hello.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Found {
+    /// Mode in the board's first telemetry.
+    pub mode: Mode,
+    /// Latched fault in it.
+    pub fault: Fault,
+}
+
+impl std::fmt::Display for Found {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:?}", self.mode)?;
+        if self.fault.code != FaultCode::None {
+            write!(
+                f,
+                " (fault {:?} on joint {})",
+                self.fault.code, self.fault.joint
+            )?;
+        }
+        Ok(())
+    }
+}
 
 /// What the control loop asks a board task to do.
 #[derive(Debug, Clone)]
@@ -92,7 +130,9 @@ pub enum BoardRequest {
 /// What a board task reports.
 #[derive(Debug, Clone)]
 pub enum BoardEvent {
-    /// Handshaken and configured (first time or after a reconnect); the board is Stopped.
+    /// Handshaken (first time or after a reconnect): the board is Stopped and configured,
+    /// or, in an observe-only session's first contact, left as found until the first Arm or
+    /// Stop.
     Ready {
         /// Board.
         arm: ArmSide,
@@ -102,6 +142,11 @@ pub enum BoardEvent {
         info: HelloAck,
         /// Whether this follows a loss (reset or transport).
         reconnect: bool,
+        /// Its mode and latched fault before this session sent it anything but Hello
+        /// (`None`: no telemetry came within the reply timeout).
+        found: Option<Found>,
+        /// Whether it was left as found (not Stopped, not configured).
+        left_as_found: bool,
     },
     /// A telemetry frame, with its arrival time.
     Telemetry {
@@ -235,7 +280,7 @@ async fn run(
                 }
             },
         };
-        let session = match open_session(io, &spec).await {
+        let opened = match open_session(io, &spec, !reconnect).await {
             Ok(s) => s,
             Err(e) if is_fatal(&e) => {
                 let _ = events
@@ -263,6 +308,7 @@ async fn run(
                 continue;
             }
         };
+        let (session, found, as_found) = opened;
         failures = 0;
         // Whatever was asked while the board was away is stale: an Arm in particular must
         // come again, after Ready.
@@ -277,13 +323,15 @@ async fn run(
                 board,
                 info,
                 reconnect,
+                found,
+                left_as_found: as_found.is_some(),
             })
             .await
             .is_err()
         {
             return;
         }
-        match stream(session, &spec, &mut requests, &events, &stats).await {
+        match stream(session, as_found, &spec, &mut requests, &events, &stats).await {
             End::Shutdown => return,
             End::Reset(io, reason) => {
                 warn!(%arm, board, "board reset: {reason}");
@@ -355,16 +403,73 @@ fn is_fatal(e: &LinkError) -> bool {
     )
 }
 
-async fn open_session(io: BoxIo, spec: &BoardSpec) -> Result<BoardSession<BoxIo>, LinkError> {
-    let mut session = BoardSession::connect(io, spec.board_id, spec.reply_timeout).await?;
-    // A board left energised by an earlier host must be Stopped before Configure.
-    session.stop().await?;
-    session.configure(&spec.config).await?;
-    Ok(session)
+/// Handshakes and reads the board's first telemetry: what was found (mode and fault), and,
+/// if the board is left as found, that again. A board is left as found only at the
+/// `first_contact` of an observe-only session ([`BoardSpec::leave_as_found`]) and only if it
+/// streams its configuration in a mode other than Stopped; otherwise it is Stopped (after
+/// saying what it was found in, if not Stopped) and configured.
+async fn open_session(
+    io: BoxIo,
+    spec: &BoardSpec,
+    first_contact: bool,
+) -> Result<(BoardSession<BoxIo>, Option<Found>, Option<Found>), LinkError> {
+    let (arm, board) = (spec.arm, spec.board_id);
+    let mut session = BoardSession::connect(io, board, spec.reply_timeout).await?;
+    let found = match session.next_telemetry(spec.reply_timeout).await? {
+        Some(t) => {
+            let found = Found {
+                mode: t.mode,
+                fault: t.fault,
+            };
+            // An unconfigured board streams no joints: whatever its mode, configure it.
+            let live = found.mode != Mode::Stopped && !t.joints.is_empty();
+            if live && spec.leave_as_found && first_contact {
+                warn!(%arm, board, "found in {found}; left as found (this session only observes)");
+                return Ok((session, Some(found), Some(found)));
+            }
+            if found.mode == Mode::Stopped {
+                info!(%arm, board, "found in {found}");
+                stop_and_configure(&mut session, spec).await?;
+            } else {
+                take_over(&mut session, spec, found).await?;
+            }
+            Some(found)
+        }
+        None => {
+            info!(%arm, board, "no telemetry within {:?} of the handshake", spec.reply_timeout);
+            stop_and_configure(&mut session, spec).await?;
+            None
+        }
+    };
+    Ok((session, found, None))
 }
 
+/// Takes over a board found in `found` (not Stopped): says what it was, then Stops and
+/// configures it.
+async fn take_over(
+    session: &mut BoardSession<BoxIo>,
+    spec: &BoardSpec,
+    found: Found,
+) -> Result<(), LinkError> {
+    warn!(arm = %spec.arm, board = spec.board_id, "found in {found}; sending Stop and the configuration");
+    stop_and_configure(session, spec).await
+}
+
+/// Stop, then the configuration (a board left energised must be Stopped before Configure).
+async fn stop_and_configure(
+    session: &mut BoardSession<BoxIo>,
+    spec: &BoardSpec,
+) -> Result<(), LinkError> {
+    session.stop().await?;
+    session.configure(&spec.config).await
+}
+
+/// Streams until the board resets, the link is lost or the task is shut down. `as_found`:
+/// the board was left as found (not Stopped, not configured) and is taken over at the first
+/// Arm or Stop; until then commands are not sent and shutdown sends no Stop.
 async fn stream(
     mut session: BoardSession<BoxIo>,
+    mut as_found: Option<Found>,
     spec: &BoardSpec,
     requests: &mut mpsc::Receiver<BoardRequest>,
     events: &mpsc::Sender<BoardEvent>,
@@ -433,17 +538,22 @@ async fn stream(
                 }
             }
             req = requests.recv() => {
-                let result = match req {
-                    None => {
-                        let _ = session.stop().await;
-                        return End::Shutdown;
+                if let (Some(found), Some(BoardRequest::Stop | BoardRequest::Arm(_))) = (as_found, &req) {
+                    as_found = None;
+                    if let Err(e) = take_over(&mut session, spec, found).await {
+                        return End::Lost(e.to_string());
                     }
-                    Some(BoardRequest::Shutdown) => {
-                        let _ = session.stop().await;
+                }
+                let result = match req {
+                    None | Some(BoardRequest::Shutdown) => {
+                        if as_found.is_none() {
+                            let _ = session.stop().await;
+                        }
                         return End::Shutdown;
                     }
                     Some(BoardRequest::Stop) => session.stop().await.map(|_| ()),
                     Some(BoardRequest::Arm(mode)) => session.arm(mode).await.map(|_| ()),
+                    Some(BoardRequest::Command(_)) if as_found.is_some() => Ok(()),
                     Some(BoardRequest::Command(c)) => {
                         match session.link().send(&ToBoard::Command(c)).await {
                             Ok(seq) => {

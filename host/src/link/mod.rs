@@ -15,7 +15,7 @@ pub mod session;
 pub mod stats;
 pub mod transport;
 
-pub use board::{spawn_board, ArmSide, BoardEvent, BoardHandle, BoardRequest, BoardSpec};
+pub use board::{spawn_board, ArmSide, BoardEvent, BoardHandle, BoardRequest, BoardSpec, Found};
 pub use error::LinkError;
 pub use framed::FramedLink;
 pub use session::{BoardInfo, BoardSession};

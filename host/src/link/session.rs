@@ -2,7 +2,7 @@
 
 use super::{FramedLink, LinkError};
 use protocol::{
-    ArmMode, BoardConfig, ConfigureResult, Frame, Hello, HelloAck, ToBoard, ToHost,
+    ArmMode, BoardConfig, ConfigureResult, Frame, Hello, HelloAck, Telemetry, ToBoard, ToHost,
     PROTOCOL_VERSION, SCHEMA_HASH,
 };
 use std::time::Duration;
@@ -110,6 +110,24 @@ impl<T: AsyncRead + AsyncWrite + Unpin> BoardSession<T> {
         })
         .await?;
         Ok((tick, start.elapsed()))
+    }
+
+    /// The board's next telemetry frame, waiting up to `limit` (`None` if none came): its
+    /// mode and latched fault as found, when read before anything but Hello was sent.
+    pub async fn next_telemetry(
+        &mut self,
+        limit: Duration,
+    ) -> Result<Option<Telemetry>, LinkError> {
+        match wait_for(&mut self.link, limit, "Telemetry", |m| match m {
+            ToHost::Telemetry(t) => Some(t.clone()),
+            _ => None,
+        })
+        .await
+        {
+            Ok(t) => Ok(Some(t)),
+            Err(LinkError::Timeout { .. }) => Ok(None),
+            Err(e) => Err(e),
+        }
     }
 
     /// Closes the session and gives the transport back.
