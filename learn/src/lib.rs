@@ -2,6 +2,7 @@
 //! allocation-free planners that run them in the control loop.
 //!
 //! - [`kernels`]: f32 inference kernels (dense, MLP, stacked LSTM) on exported weights.
+//! - [`lower_target`]: what the lower MLPs predict (the leader, or its lead over a base).
 //! - [`planner`]: the four planners (baseline, learning-, sampling-, playback-based) behind the
 //!   [`Planner`](planner::Planner) trait.
 //! - [`model`]: model directories (manifest + safetensors), checked loading, planner building.
@@ -16,6 +17,7 @@
 pub mod bench;
 pub mod error;
 pub mod kernels;
+pub mod lower_target;
 pub mod model;
 pub mod normalise;
 pub mod planner;
@@ -26,4 +28,5 @@ pub mod synthetic;
 pub mod train;
 
 pub use error::{LearnError, PlanError};
+pub use lower_target::LowerTarget;
 pub use planner::{Planner, Proportions};

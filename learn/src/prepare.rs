@@ -12,6 +12,7 @@
 //! sample start is exactly "decimate by `D` and use all `D` phase offsets as augmentation".
 
 use crate::error::LearnError;
+use crate::lower_target::LowerTarget;
 use crate::model::PrimitiveSegment;
 use crate::normalise::Normaliser;
 use crate::roles::Roles;
@@ -75,9 +76,8 @@ pub struct Prepared {
     pub residual: bool,
     /// L-to-F targets are changes from `F(t)` ([`crate::model::Manifest::residual_l_to_f`]).
     pub residual_l_to_f: bool,
-    /// Lower-MLP (leader) targets are changes from `F(t)`
-    /// ([`crate::model::Manifest::residual_lower`]).
-    pub residual_lower: bool,
+    /// What the lower-MLP (leader) targets are ([`crate::model::Manifest::lower_target`]).
+    pub lower_target: LowerTarget,
     /// Demo positions held out for validation.
     pub held_out: Vec<usize>,
     /// Normalisation (leader statistics).
@@ -113,8 +113,8 @@ pub struct PrepareConfig {
     pub residual: bool,
     /// L-to-F targets as changes from `F(t)`.
     pub residual_l_to_f: bool,
-    /// Lower-MLP targets as changes from `F(t)`.
-    pub residual_lower: bool,
+    /// What the lower-MLP targets are.
+    pub lower_target: LowerTarget,
     /// Std floor of the normalisation.
     pub std_floor: f32,
     /// Fraction of each task's episodes held out for validation, in [0, 0.9].
@@ -322,7 +322,7 @@ pub fn prepare(
         whole_episodes: whole,
         residual: cfg.residual,
         residual_l_to_f: cfg.residual_l_to_f,
-        residual_lower: cfg.residual_lower,
+        lower_target: cfg.lower_target,
         held_out,
         norm,
         follower,
@@ -384,6 +384,14 @@ impl Prepared {
         }
     }
 
+    /// Appends the lower-MLP target for the leader state `l` = `L(t+D)` of demo `p`: `l`
+    /// itself, or its lead over the mirror of `F(t)` or of `F(t+D)` ([`LowerTarget`]).
+    fn push_lower_target(&self, out: &mut Vec<f32>, l: &[f32], p: u32, t: usize) {
+        let f = self.row(&self.follower, p, t);
+        let next = self.row(&self.follower, p, t + self.decimation);
+        self.lower_target.push_target(out, l, f, next);
+    }
+
     /// Model steps of demo `p` a whole-episode window covers before padding.
     pub fn steps_of(&self, p: u32) -> usize {
         (self.follower[p as usize].len() / self.dim).saturating_sub(self.horizon * self.decimation)
@@ -400,9 +408,8 @@ impl Prepared {
             for s in 0..=self.horizon {
                 x.extend_from_slice(self.row(&self.follower, p, t + s * self.decimation));
             }
-            let f = self.row(&self.follower, p, t);
             let l = self.row(&self.leader, p, t + self.decimation);
-            Self::push_target(self.residual_lower, y, l, f);
+            self.push_lower_target(y, l, p, t);
         }
     }
 
@@ -444,7 +451,7 @@ impl Prepared {
                     Self::push_target(self.residual, yf, ahead, f);
                 }
                 let l = self.row(&self.leader, p, t + dec);
-                Self::push_target(self.residual_lower, yl, l, f);
+                self.push_lower_target(yl, l, p, t);
             }
         }
     }
@@ -481,7 +488,7 @@ mod tests {
             sequence_length: 5,
             residual: false,
             residual_l_to_f: false,
-            residual_lower: false,
+            lower_target: LowerTarget::Leader,
             std_floor: 1.0,
             validation_fraction: 0.2,
             primitives_per_demo: 10,
@@ -557,20 +564,25 @@ mod tests {
         // Target is L(t + D), normalised.
         let t = train[2].1 as usize;
         assert_eq!(y[6..9], p.leader[0][(t + 10) * 3..(t + 11) * 3]);
-        // Residual targets are L(t + D) − F(t).
-        let r = prepare(
-            &data,
-            &Roles::every(data.demos.len()),
-            &PrepareConfig {
-                residual_lower: true,
-                ..cfg()
-            },
-        )
-        .expect("valid data");
-        r.lower_batch(&train[..3], &mut x, &mut y);
-        for c in 0..3 {
-            let want = r.leader[0][(t + 10) * 3 + c] - r.follower[0][t * 3 + c];
-            assert_eq!(y[6 + c], want);
+        // Relative targets are leads over the mirror of F(t), or of F(t + D) (the plan's next
+        // state): one joint's [θ, ω, τ], mirrored as [θ, ω, −τ].
+        for (target, ahead) in [(LowerTarget::FromFollower, 0), (LowerTarget::FromPlan, 10)] {
+            let r = prepare(
+                &data,
+                &Roles::every(data.demos.len()),
+                &PrepareConfig {
+                    lower_target: target,
+                    ..cfg()
+                },
+            )
+            .expect("valid data");
+            r.lower_batch(&train[..3], &mut x, &mut y);
+            for c in 0..3 {
+                let mirror = if c == 2 { -1.0 } else { 1.0 };
+                let want =
+                    r.leader[0][(t + 10) * 3 + c] - mirror * r.follower[0][(t + ahead) * 3 + c];
+                assert_eq!(y[6 + c], want, "{target:?}");
+            }
         }
     }
 

@@ -128,10 +128,10 @@ pub struct Manifest {
     /// Whether the L-to-F MLP predicts `F(k+1) − F(k)` rather than `F(k+1)`.
     #[serde(default)]
     pub residual_l_to_f: bool,
-    /// Whether the lower MLPs (baseline, primitives) predict `L(k+1) − F(k)` rather than
-    /// `L(k+1)`.
+    /// What the lower MLPs (baseline, primitives) predict: the leader state (models from
+    /// before), its change from `F(k)`, or its lead over the plan's `F̂(k+1)`.
     #[serde(default)]
-    pub residual_lower: bool,
+    pub lower_target: crate::lower_target::LowerTarget,
     /// Per joint, the fastest leader speed in the demonstrations, rad/s (empty for models
     /// from before): the host limits a planner's reference speed by a margin over it.
     #[serde(default)]

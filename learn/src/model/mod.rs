@@ -384,7 +384,7 @@ impl Model {
     ) -> Result<Box<dyn Planner>, LearnError> {
         let norm = self.manifest.normaliser.clone();
         let n = self.manifest.primitives.len() * config.samples_per_primitive;
-        let (residual, lower) = (self.manifest.residual, self.manifest.residual_lower);
+        let (residual, lower) = (self.manifest.residual, self.manifest.lower_target);
         Ok(match kind {
             PlannerKind::Baseline => Box::new(
                 BaselinePlanner::new(

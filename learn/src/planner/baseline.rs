@@ -5,6 +5,7 @@ use super::guard::{OutputGuard, OutputLimits, PlannerStats};
 use super::{Planner, Proportions};
 use crate::error::{LearnError, PlanError};
 use crate::kernels::{LstmStack, Mlp};
+use crate::lower_target::LowerTarget;
 use crate::normalise::Normaliser;
 
 /// Upper LSTM + one lower MLP, no proportions.
@@ -17,7 +18,7 @@ pub struct BaselinePlanner {
     lower_in: Vec<f32>,
     out_norm: Vec<f32>,
     residual: bool,
-    residual_lower: bool,
+    lower_target: LowerTarget,
 }
 
 impl BaselinePlanner {
@@ -41,16 +42,16 @@ impl BaselinePlanner {
             lower_in: vec![0.0; d + horizon * d],
             out_norm: vec![0.0; d],
             residual: false,
-            residual_lower: false,
+            lower_target: LowerTarget::Leader,
         })
     }
 
-    /// Residual networks (see [`crate::model::Manifest::residual`] and `residual_lower`):
-    /// the upper LSTM predicts the changes `F(k+s) − F(k)`, the lower MLP (if
-    /// `residual_lower`) `L(k+1) − F(k)`, in normalised units.
-    pub fn with_residual(mut self, residual: bool, residual_lower: bool) -> Self {
+    /// Residual networks (see [`crate::model::Manifest::residual`] and
+    /// [`crate::model::Manifest::lower_target`]): the upper LSTM predicts the changes
+    /// `F(k+s) − F(k)`, the lower MLP what `lower_target` says, in normalised units.
+    pub fn with_residual(mut self, residual: bool, lower_target: LowerTarget) -> Self {
         self.residual = residual;
-        self.residual_lower = residual_lower;
+        self.lower_target = lower_target;
         self
     }
 }
@@ -112,9 +113,9 @@ impl Planner for BaselinePlanner {
             super::add_state(plan, f);
         }
         self.lower.forward(&self.lower_in, 1, &mut self.out_norm);
-        if self.residual_lower {
-            super::add_state(&mut self.out_norm, &self.lower_in[..d]);
-        }
+        let (f, plan) = self.lower_in.split_at(d);
+        self.lower_target
+            .to_leader(&mut self.out_norm, f, &plan[..d]);
         self.guard
             .finish(&self.out_norm, &self.norm, follower, out_leader);
         Ok(Proportions { primitives: &[] })

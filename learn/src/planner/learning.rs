@@ -6,6 +6,7 @@ use super::guard::{OutputGuard, OutputLimits, PlannerStats};
 use super::{Planner, Proportions};
 use crate::error::{LearnError, PlanError};
 use crate::kernels::{LstmStack, Mlp};
+use crate::lower_target::LowerTarget;
 use crate::normalise::Normaliser;
 
 /// Upper LSTM with a softmax proportion head over `P` lower MLPs.
@@ -21,7 +22,7 @@ pub struct LearningPlanner {
     proportions: Vec<f32>,
     out_norm: Vec<f32>,
     residual: bool,
-    residual_lower: bool,
+    lower_target: LowerTarget,
 }
 
 impl LearningPlanner {
@@ -63,15 +64,16 @@ impl LearningPlanner {
             out_norm: vec![0.0; d],
             primitives,
             residual: false,
-            residual_lower: false,
+            lower_target: LowerTarget::Leader,
         })
     }
 
-    /// Residual networks (see [`crate::model::Manifest::residual`]): the upper LSTM's plan
-    /// and every primitive's output are changes from the present follower state.
-    pub fn with_residual(mut self, residual: bool, residual_lower: bool) -> Self {
+    /// Residual networks (see [`crate::model::Manifest::residual`] and
+    /// [`crate::model::Manifest::lower_target`]): the upper LSTM's plan is a change from the
+    /// present follower state, every primitive outputs what `lower_target` says.
+    pub fn with_residual(mut self, residual: bool, lower_target: LowerTarget) -> Self {
         self.residual = residual;
-        self.residual_lower = residual_lower;
+        self.lower_target = lower_target;
         self
     }
 }
@@ -136,10 +138,10 @@ impl Planner for LearningPlanner {
                 *o += w * v;
             }
         }
-        if self.residual_lower {
-            // The proportions sum to 1: the mixture of changes plus F(k).
-            super::add_state(&mut self.out_norm, &self.lower_in[..d]);
-        }
+        // The proportions sum to 1: the mixture of leads plus their common base.
+        let (f, plan) = self.lower_in.split_at(d);
+        self.lower_target
+            .to_leader(&mut self.out_norm, f, &plan[..d]);
         self.guard
             .finish(&self.out_norm, &self.norm, follower, out_leader);
         Ok(Proportions {

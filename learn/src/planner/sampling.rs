@@ -14,6 +14,7 @@ use super::weighting::{weigh_samples, WeightOutcome};
 use super::{Planner, Proportions};
 use crate::error::{LearnError, PlanError};
 use crate::kernels::{LstmStack, Mlp};
+use crate::lower_target::LowerTarget;
 use crate::normalise::Normaliser;
 use rand_core::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
@@ -73,7 +74,7 @@ pub struct SamplingPlanner {
     last_outcome: WeightOutcome,
     phases: PhaseTimes,
     residual: bool,
-    residual_lower: bool,
+    lower_target: LowerTarget,
     residual_l_to_f: bool,
 }
 
@@ -189,7 +190,7 @@ impl SamplingPlanner {
             last_outcome: WeightOutcome::NoFiniteCost,
             phases: PhaseTimes::default(),
             residual: false,
-            residual_lower: false,
+            lower_target: LowerTarget::Leader,
             residual_l_to_f: false,
             primitives,
             l_to_f,
@@ -198,12 +199,12 @@ impl SamplingPlanner {
         })
     }
 
-    /// Residual networks (see [`crate::model::Manifest::residual`] and `residual_lower`): the
-    /// upper LSTM's plan and (if `residual_lower`) every primitive's `L̂(k+1)` are changes
-    /// from `F(k)`.
-    pub fn with_residual(mut self, residual: bool, residual_lower: bool) -> Self {
+    /// Residual networks (see [`crate::model::Manifest::residual`] and
+    /// [`crate::model::Manifest::lower_target`]): the upper LSTM's plan is a change from
+    /// `F(k)`, every primitive outputs what `lower_target` says.
+    pub fn with_residual(mut self, residual: bool, lower_target: LowerTarget) -> Self {
         self.residual = residual;
-        self.residual_lower = residual_lower;
+        self.lower_target = lower_target;
         self
     }
 
@@ -303,9 +304,8 @@ impl Planner for SamplingPlanner {
             .zip(self.prim_out.chunks_exact_mut(d))
         {
             mlp.forward(&self.lower_in, 1, out);
-            if self.residual_lower {
-                super::add_state(out, &self.lower_in[..d]);
-            }
+            let (f, plan) = self.lower_in.split_at(d);
+            self.lower_target.to_leader(out, f, &plan[..d]);
         }
 
         let t2 = Instant::now();

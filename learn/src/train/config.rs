@@ -39,8 +39,9 @@ pub struct TrainConfig {
     pub residual: bool,
     /// The L-to-F MLP predicts `F(k+1) − F(k)` instead of `F(k+1)`.
     pub residual_l_to_f: bool,
-    /// The lower MLPs (baseline, primitives) predict `L(k+1) − F(k)` instead of `L(k+1)`.
-    pub residual_lower: bool,
+    /// What the lower MLPs (baseline, primitives) predict: `leader` (`L(k+1)`),
+    /// `from_follower` (`L(k+1) − F(k)`) or `from_plan` (`L(k+1) − F̂(k+1)`).
+    pub lower_target: crate::lower_target::LowerTarget,
     /// Normalisation std floor (1 as in public lab code: channels that barely move stay unscaled).
     pub std_floor: f32,
     /// Std of Gaussian noise added to normalised network inputs during training.
@@ -120,15 +121,17 @@ impl TrainConfig {
             sequence_length: 0,
             // Residual upper LSTM: on the right-to-left held-out episodes (dataset of seed 2)
             // its θ error is 0.0002 against persistence's 0.0023; predicting the states it
-            // was 0.0058, worse than no change. L-to-F and lower MLPs stay absolute: residual
-            // lower MLPs integrated their own drift (the gripper closed from the start in 9–10
-            // of 10 trials), and with a residual L-to-F (θ 0.0006 vs 0.0049 open loop) the
-            // playback planner lifted the sponge in 0 of 10 trials against 7 of 10 with the
-            // absolute one (seeds 5000–5009): the MC-MPC ranks samples by the L-to-F's
-            // response to the leader, which the residual one learns weakly.
+            // was 0.0058, worse than no change. Residual L-to-F: θ 0.0006 against 0.0049 (the
+            // absolute one, 0.0091, does not beat no change). Lower MLPs predict the leader's
+            // lead over the bilateral mirror of the plan's next state: baseline θ 0.0010
+            // against 0.0065, and the playback planner placed the sponge in 9 of 10 tuning
+            // trials (seeds 5000–5009), against 0 of 10 with absolute lower MLPs (which held
+            // joint 2 0.03 rad off at the grasp) and 0 of 10 with the lead over the plain
+            // plan (half the demonstrated grip torque: dropped). Leads over F(k) integrated
+            // their own bias in closed loop (the gripper closed from the start).
             residual: true,
-            residual_l_to_f: false,
-            residual_lower: false,
+            residual_l_to_f: true,
+            lower_target: crate::lower_target::LowerTarget::FromPlan,
             std_floor: 1.0,
             input_noise: 0.1,
             validation_fraction: 0.2,

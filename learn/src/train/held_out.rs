@@ -60,8 +60,8 @@ fn subset(at: &[SampleAt]) -> Vec<SampleAt> {
     at.iter().step_by(step).copied().collect()
 }
 
-/// Accumulates squared errors per channel of `pred` and of persistence against `y`; with
-/// residual targets persistence is the zero change, else the base state `base`.
+/// Accumulates squared errors per channel of a prediction and of persistence (the present
+/// state) against the truth, all absolute states.
 struct Acc {
     model: Vec<f64>,
     none: Vec<f64>,
@@ -77,10 +77,10 @@ impl Acc {
         }
     }
 
-    fn add(&mut self, pred: &[f32], y: &[f32], base: &[f32], residual: bool) {
+    fn add(&mut self, pred: &[f32], y: &[f32], present: &[f32]) {
         for c in 0..y.len() {
             let e = f64::from(pred[c] - y[c]);
-            let p = if residual { y[c] } else { y[c] - base[c] };
+            let p = y[c] - present[c];
             self.model[c] += e * e;
             self.none[c] += f64::from(p) * f64::from(p);
         }
@@ -126,23 +126,29 @@ pub fn mlp_error(
         let width = match kind {
             MlpKind::Lower => {
                 data.lower_batch(chunk, &mut x, &mut y);
-                ((1 + data.horizon) * d, data.residual_lower)
+                (1 + data.horizon) * d
             }
             MlpKind::LToF => {
                 data.ltof_batch(chunk, &mut x, &mut y);
-                (2 * d, data.residual_l_to_f)
+                2 * d
             }
         };
-        let (width, residual) = width;
         let pred = to_vec(net.forward(matrix(x.clone(), chunk.len(), width, device), act))?;
         for r in 0..chunk.len() {
-            let base = &x[r * width..r * width + d];
-            acc.add(
-                &pred[r * d..(r + 1) * d],
-                &y[r * d..(r + 1) * d],
-                base,
-                residual,
+            // Inputs start `[F(t), F(t+D) | L(t+D), …]`.
+            let (present, next) = x[r * width..r * width + 2 * d].split_at(d);
+            let (mut p, mut t) = (
+                pred[r * d..(r + 1) * d].to_vec(),
+                y[r * d..(r + 1) * d].to_vec(),
             );
+            for v in [&mut p, &mut t] {
+                match kind {
+                    MlpKind::Lower => data.lower_target.to_leader(v, present, next),
+                    MlpKind::LToF if data.residual_l_to_f => crate::planner::add_state(v, present),
+                    MlpKind::LToF => {}
+                }
+            }
+            acc.add(&p, &t, present);
         }
     }
     Ok(acc.finish(name))
@@ -173,12 +179,14 @@ pub fn lstm_error(
             };
             for k in 0..s.min(valid) {
                 let row = b * s + k;
-                acc.add(
-                    &pred[row * outputs..row * outputs + d],
-                    &yf[row * n * d..row * n * d + d],
-                    &x[row * d..(row + 1) * d],
-                    data.residual,
-                );
+                let present = &x[row * d..(row + 1) * d];
+                let mut p = pred[row * outputs..row * outputs + d].to_vec();
+                let mut t = yf[row * n * d..row * n * d + d].to_vec();
+                if data.residual {
+                    crate::planner::add_state(&mut p, present);
+                    crate::planner::add_state(&mut t, present);
+                }
+                acc.add(&p, &t, present);
             }
         }
     }

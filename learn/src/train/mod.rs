@@ -319,7 +319,7 @@ pub fn train_demonstrations(
             sequence_length: config.sequence_length,
             residual: config.residual,
             residual_l_to_f: config.residual_l_to_f,
-            residual_lower: config.residual_lower,
+            lower_target: config.lower_target,
             std_floor: config.std_floor,
             validation_fraction: config.validation_fraction,
             primitives_per_demo: config.primitives_per_demo,
@@ -539,7 +539,7 @@ pub fn train_demonstrations(
         roles: episode_roles.clone(),
         residual: prepared.residual,
         residual_l_to_f: prepared.residual_l_to_f,
-        residual_lower: prepared.residual_lower,
+        lower_target: prepared.lower_target,
         demonstrated_speed: demonstrated_speed(data),
         dataset: DatasetInfo {
             hash: data.dataset_hash.clone(),
