@@ -7,6 +7,11 @@
 //! joint (`Jᵀ·wrench`); the leader's motor torques act against the same joints, so forces
 //! reflected from the follower push the hand off its path — the operator "feels" them.
 //!
+//! The script's clock starts when the boards are armed, and the hand holds the start pose for
+//! [`WAIT_FOR_HOST_S`] before the task's own start delay: a person at the leader waits for the
+//! host's safe start to end (and so its recording to begin), so a demonstration starts at rest
+//! — where every execution of a learned model starts — instead of mid-reach.
+//!
 //! Human-like variability (seeded): a start delay, each segment's duration, each waypoint's
 //! placement (waypoints at the same x, y share one offset, so a descent stays straight), a
 //! sideways bow of each segment, and the grip strength and hand stiffness.
@@ -17,6 +22,12 @@ use robot::{Chain, Robot};
 
 use crate::task::{GripperCommand, Hand, Task};
 use crate::world::rng::SeededRng;
+
+/// How long the hand holds the start pose after the boards are armed, s: the host's safe start
+/// (alignment, immediate from the common start pose, then its 0.5 s coupling ramp) with 0.2 s
+/// to spare. Measured before: with the task's start delay alone (0–0.3 s) every recorded
+/// right-to-left demonstration began with the follower already moving at 0.15–0.5 rad/s.
+pub const WAIT_FOR_HOST_S: f64 = 0.7;
 
 /// One minimum-jerk segment of the hand's target.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -85,7 +96,7 @@ impl Operator {
             GripperCommand::Close => spec.closed_position,
         };
         let mut segments = Vec::with_capacity(task.operator.waypoints.len());
-        let mut t = rng.uniform(0.0, v.start_delay);
+        let mut t = WAIT_FOR_HOST_S + rng.uniform(0.0, v.start_delay);
         let mut from = Vector3::from(task.operator.start);
         let mut grip_from = spec.open_position;
         let mut prev_time = 0.0;

@@ -41,15 +41,16 @@ fn variability_is_seeded_and_bounded() {
     let (glo, ghi) = grips
         .iter()
         .fold((f64::MAX, f64::MIN), |(l, h), &e| (l.min(e), h.max(e)));
-    println!("end time over 50 seeds: {lo:.2}..{hi:.2} s (nominal {nominal_end}, bound ±{:.0} % + {} s delay)", v.timing * 100.0, v.start_delay);
+    let wait = hil_mock::operator::WAIT_FOR_HOST_S;
+    println!("end time over 50 seeds: {lo:.2}..{hi:.2} s (nominal {nominal_end}, bound ±{:.0} % + {wait} s wait + {} s delay)", v.timing * 100.0, v.start_delay);
     println!(
         "grip torque: {glo:.3}..{ghi:.3} N·m (nominal {g0}, bound ±{:.0} %)",
         v.grip * 100.0
     );
     assert!(hi - lo > 0.1, "seeds must differ");
     assert!(
-        lo >= nominal_end * (1.0 - v.timing)
-            && hi <= nominal_end * (1.0 + v.timing) + v.start_delay
+        lo >= nominal_end * (1.0 - v.timing) + wait
+            && hi <= nominal_end * (1.0 + v.timing) + wait + v.start_delay
     );
     assert!(glo >= g0 * (1.0 - v.grip) && ghi <= g0 * (1.0 + v.grip) && ghi - glo > 0.01);
 }

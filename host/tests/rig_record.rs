@@ -74,6 +74,15 @@ async fn two_episodes_read_back_and_a_third_appends() {
         let moved = leader_range(&ep, layout.joints());
         println!("episode {e}: leader joint range up to {moved:.3} rad");
         assert!(moved > 0.01, "the operator moved the leader");
+        // It starts at rest: the operator waits for the safe start (and the recording) to end
+        // before moving, as every execution of a learned model starts from rest.
+        let j = layout.joints();
+        let start_speed = ep.follower[j..2 * j]
+            .iter()
+            .chain(&ep.leader[j..2 * j])
+            .fold(0.0f32, |m, w| m.max(w.abs()));
+        println!("episode {e}: fastest joint at the first tick {start_speed:.4} rad/s");
+        assert!(start_speed < 0.05, "{start_speed} rad/s at the first tick");
     }
     let mut writer = dataset::DatasetWriter::create_or_open(dir.path(), &spec).expect("reopen");
     let (report, _) = record_one(&mut writer, 99, 300).await;
