@@ -63,6 +63,7 @@ fn small() -> TrainConfig {
         max_epochs: 1,
         batches_per_epoch: 2,
         primitives_per_demo: 2,
+        horizon: 1,
         train_learning_based: false,
         target_task: TARGET.into(),
         ..TrainConfig::quick()
@@ -80,6 +81,8 @@ fn target_task_roles_primitive_table_and_playback_reference() {
     let cfg = TrainConfig {
         target_task: TARGET.into(),
         learning_primitives: 3,
+        // 1.5 s episodes hold 10 segments only with a one-step horizon.
+        horizon: 1,
         max_epochs: 6,
         batches_per_epoch: 10,
         ..TrainConfig::quick()

@@ -89,6 +89,13 @@ pub struct LstmStack {
     layers: Vec<LstmLayer>,
     head: Dense,
     out: Vec<f32>,
+    /// Steps of input history each [`LstmStack::step`] re-runs from the zero state (0: carry
+    /// the state, one step per call).
+    window: usize,
+    /// The last `window` inputs, a ring starting at `oldest` once full.
+    history: Vec<f32>,
+    filled: usize,
+    oldest: usize,
 }
 
 impl LstmStack {
@@ -119,7 +126,32 @@ impl LstmStack {
             });
         }
         let out = vec![0.0; head.outputs()];
-        Ok(Self { layers, head, out })
+        Ok(Self {
+            layers,
+            head,
+            out,
+            window: 0,
+            history: Vec::new(),
+            filled: 0,
+            oldest: 0,
+        })
+    }
+
+    /// Runs the way a stack trained on windows of `steps` inputs (each from the zero state)
+    /// was trained: every [`step`](Self::step) re-runs the last `steps` inputs (all of them,
+    /// while fewer have come) from the zero state, `steps` times the work of a stateful step.
+    /// 0 (the default): stateful, for a stack trained on whole episodes.
+    pub fn windowed(mut self, steps: usize) -> Self {
+        self.window = steps;
+        self.history = vec![0.0; steps * self.inputs()];
+        self.filled = 0;
+        self.oldest = 0;
+        self
+    }
+
+    /// The window set by [`windowed`](Self::windowed) (0: stateful).
+    pub fn window(&self) -> usize {
+        self.window
     }
 
     /// Inputs per step.
@@ -155,6 +187,35 @@ impl LstmStack {
     /// # Panics
     /// If `x` is shorter than [`inputs`](Self::inputs).
     pub fn step(&mut self, x: &[f32]) -> &[f32] {
+        if self.window == 0 {
+            self.advance(x);
+            return &self.out;
+        }
+        let n = self.inputs();
+        let (w, x) = (self.window, &x[..n]);
+        let slot = if self.filled < w {
+            self.filled += 1;
+            self.filled - 1
+        } else {
+            let s = self.oldest;
+            self.oldest = (self.oldest + 1) % w;
+            s
+        };
+        self.history[slot * n..(slot + 1) * n].copy_from_slice(x);
+        for l in &mut self.layers {
+            l.reset();
+        }
+        let history = std::mem::take(&mut self.history);
+        for k in 0..self.filled {
+            let at = (self.oldest + k) % w;
+            self.advance(&history[at * n..(at + 1) * n]);
+        }
+        self.history = history;
+        &self.out
+    }
+
+    /// One stateful step of every layer and the head on `x`.
+    fn advance(&mut self, x: &[f32]) {
         self.layers[0].step(x);
         for k in 1..self.layers.len() {
             let (below, above) = self.layers.split_at_mut(k);
@@ -162,14 +223,16 @@ impl LstmStack {
         }
         let top = &self.layers[self.layers.len() - 1].h;
         self.head.forward(top, 1, &mut self.out);
-        &self.out
     }
 
-    /// Sets every hidden and cell state to zero (start of an episode).
+    /// Sets every hidden and cell state to zero and forgets the window's history (start of
+    /// an episode).
     pub fn reset(&mut self) {
         for l in &mut self.layers {
             l.reset();
         }
+        self.filled = 0;
+        self.oldest = 0;
     }
 
     /// The last output of [`step`](Self::step).
@@ -263,5 +326,27 @@ mod tests {
         stack.reset();
         let again = stack.step(&[0.0; 5]).to_vec();
         assert!(again.iter().all(|v| v.is_finite()));
+    }
+
+    #[test]
+    fn a_windowed_stack_equals_a_fresh_run_over_the_last_inputs() {
+        let stack = crate::synthetic::RandomWeights::new(11).lstm(4, 6, 2, 3);
+        let inputs: Vec<Vec<f32>> = (0..9)
+            .map(|t| (0..4).map(|i| ((t * 4 + i) as f32 * 0.7).sin()).collect())
+            .collect();
+        let mut windowed = stack.clone().windowed(3);
+        for t in 0..inputs.len() {
+            let got = windowed.step(&inputs[t]).to_vec();
+            let mut fresh = stack.clone();
+            let mut want = Vec::new();
+            for x in &inputs[t.saturating_sub(2)..=t] {
+                want = fresh.step(x).to_vec();
+            }
+            assert_eq!(got, want, "step {t}");
+        }
+        // After a reset the window starts empty again: the first output is a fresh first step.
+        windowed.reset();
+        let mut fresh = stack.clone();
+        assert_eq!(windowed.step(&inputs[5]), fresh.step(&inputs[5]));
     }
 }

@@ -132,6 +132,11 @@ pub struct Manifest {
     /// before), its change from `F(k)`, or its lead over the plan's `F̂(k+1)`.
     #[serde(default)]
     pub lower_target: crate::lower_target::LowerTarget,
+    /// Model steps of the windows the upper LSTMs were trained on, each from the zero state;
+    /// they run the same way, over the last this many states at every update (see
+    /// [`crate::kernels::LstmStack::windowed`]). 0: trained on whole episodes, run statefully.
+    #[serde(default)]
+    pub upper_window: usize,
     /// Per joint, the fastest leader speed in the demonstrations, rad/s (empty for models
     /// from before): the host limits a planner's reference speed by a margin over it.
     #[serde(default)]

@@ -321,7 +321,7 @@ impl Model {
         if !matches!(shape, NetworkShape::Lstm { .. }) {
             return Err(self.wrong_kind(name, "lstm"));
         }
-        build_lstm(&self.store, name, shape)
+        Ok(build_lstm(&self.store, name, shape)?.windowed(self.manifest.upper_window))
     }
 
     fn wrong_kind(&self, name: &str, kind: &str) -> LearnError {

@@ -117,7 +117,12 @@ impl TrainConfig {
             // right-to-left task the playback planner placed the object in 1 of 10 trials at
             // 10 ms and 9 of 10 at 40 ms, the learning-based one in 0 and 5 of 10.
             model_period_s: 0.04,
-            horizon: 1,
+            // F̂(k+1..k+4), 0.16 s, about the follower's lag behind the leader: with it the
+            // playback planner placed the sponge in 10 of 10 tuning trials on each of two
+            // datasets (seeds 2, recorded before and after the operator waited for the safe
+            // start), against 7 and 8 of 10 with n = 1; the upper-LSTM planners failed either
+            // way (trials 5000–5009).
+            horizon: 4,
             sequence_length: 0,
             // Residual upper LSTM: on the right-to-left held-out episodes (dataset of seed 2)
             // its θ error is 0.0002 against persistence's 0.0023; predicting the states it

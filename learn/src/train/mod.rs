@@ -96,12 +96,31 @@ pub const LOSS_PLOT_FILE: &str = "loss.png";
 /// File name of the training report (JSON, with every loss curve) in a model directory.
 pub const REPORT_FILE: &str = "training.json";
 
-fn noisy(mut v: Vec<f32>, sigma: f32, rng: Option<&mut NoiseRng>) -> Vec<f32> {
+/// Input noise of std `sigma` on `v`, rows of `row` values made of `d`-value states: one draw
+/// per row, added to every state in it. A sample that holds several states (`F(t)` and the
+/// plan after it, or `F(t)` and `L(t+D)`) is moved as a whole, as if the arm stood elsewhere,
+/// while the differences between its states — a plan's one-step change is a few hundredths
+/// of a normalised unit — stay as recorded instead of drowning in the noise.
+fn noisy(
+    mut v: Vec<f32>,
+    sigma: f32,
+    rng: Option<&mut NoiseRng>,
+    row: usize,
+    d: usize,
+) -> Vec<f32> {
     if let Some(rng) = rng {
-        if sigma > 0.0 {
-            for x in v.iter_mut() {
-                let e: f32 = StandardNormal.sample(rng);
-                *x += sigma * e;
+        if sigma > 0.0 && d > 0 {
+            let mut draw = vec![0.0f32; d];
+            for r in v.chunks_mut(row.max(d)) {
+                for e in draw.iter_mut() {
+                    let z: f32 = StandardNormal.sample(rng);
+                    *e = sigma * z;
+                }
+                for state in r.chunks_mut(d) {
+                    for (x, e) in state.iter_mut().zip(&draw) {
+                        *x += e;
+                    }
+                }
             }
         }
     }
@@ -142,7 +161,7 @@ impl Ctx<'_> {
         let (mut x, mut yf, mut yl) = (Vec::new(), Vec::new(), Vec::new());
         p.window_batch(at, &mut x, &mut yf, &mut yl);
         let (b, s, d, n) = (at.len(), p.sequence_length, p.dim, p.horizon);
-        let x = cube(noisy(x, self.cfg.input_noise, rng), b, s, d, dev);
+        let x = cube(noisy(x, self.cfg.input_noise, rng, d, d), b, s, d, dev);
         mse(m.forward(x), cube(yf, b, s, n * d, dev))
     }
 
@@ -157,12 +176,8 @@ impl Ctx<'_> {
         let (mut x, mut y) = (Vec::new(), Vec::new());
         p.lower_batch(at, &mut x, &mut y);
         let (b, d) = (at.len(), p.dim);
-        let x = matrix(
-            noisy(x, self.cfg.input_noise, rng),
-            b,
-            (1 + p.horizon) * d,
-            dev,
-        );
+        let row = (1 + p.horizon) * d;
+        let x = matrix(noisy(x, self.cfg.input_noise, rng, row, d), b, row, dev);
         mse(m.forward(x, self.cfg.activation), matrix(y, b, d, dev))
     }
 
@@ -177,7 +192,7 @@ impl Ctx<'_> {
         let (mut x, mut y) = (Vec::new(), Vec::new());
         p.ltof_batch(at, &mut x, &mut y);
         let (b, d) = (at.len(), p.dim);
-        let x = matrix(noisy(x, self.cfg.input_noise, rng), b, 2 * d, dev);
+        let x = matrix(noisy(x, self.cfg.input_noise, rng, 2 * d, d), b, 2 * d, dev);
         mse(m.forward(x, self.cfg.activation), matrix(y, b, d, dev))
     }
 
@@ -219,7 +234,7 @@ fn learning_loss(
     let (mut x, mut yf, mut yl) = (Vec::new(), Vec::new(), Vec::new());
     p.window_batch(at, &mut x, &mut yf, &mut yl);
     let (b, s, d, n, np) = (at.len(), p.sequence_length, p.dim, p.horizon, prims.len());
-    let x = cube(noisy(x, ctx.cfg.input_noise, rng), b, s, d, dev);
+    let x = cube(noisy(x, ctx.cfg.input_noise, rng, d, d), b, s, d, dev);
     let out = m.forward(x.clone());
     let fhat = out.clone().narrow(2, 0, n * d);
     let w = softmax(out.narrow(2, n * d, np), 2);
@@ -540,6 +555,11 @@ pub fn train_demonstrations(
         residual: prepared.residual,
         residual_l_to_f: prepared.residual_l_to_f,
         lower_target: prepared.lower_target,
+        upper_window: if prepared.whole_episodes {
+            0
+        } else {
+            prepared.sequence_length
+        },
         demonstrated_speed: demonstrated_speed(data),
         dataset: DatasetInfo {
             hash: data.dataset_hash.clone(),
@@ -671,4 +691,41 @@ fn mean_curve(curves: &[Curve], prefix: &str) -> Option<Curve> {
         validation,
         best_epoch,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand_core::SeedableRng;
+
+    #[test]
+    fn input_noise_moves_each_sample_as_a_whole() {
+        // Two samples of three 2-value states each: one draw per sample, on all three states.
+        let clean: Vec<f32> = (0..12).map(|k| k as f32).collect();
+        let mut rng = NoiseRng::seed_from_u64(7);
+        let v = noisy(clean.clone(), 0.5, Some(&mut rng), 6, 2);
+        for (sample, orig) in v.chunks(6).zip(clean.chunks(6)) {
+            let shift: Vec<f32> = sample.iter().zip(orig).map(|(a, b)| a - b).collect();
+            assert!(shift[0] != 0.0 && shift[1] != 0.0, "{shift:?}");
+            for k in 2..6 {
+                assert!((shift[k] - shift[k % 2]).abs() < 1e-5, "{shift:?}");
+            }
+        }
+        let first = &v[..2];
+        assert_ne!(
+            first
+                .iter()
+                .zip(&clean)
+                .map(|(a, b)| a - b)
+                .collect::<Vec<_>>(),
+            v[6..8]
+                .iter()
+                .zip(&clean[6..])
+                .map(|(a, b)| a - b)
+                .collect::<Vec<_>>(),
+            "samples get their own draws"
+        );
+        // Validation (no generator) leaves the inputs as they are.
+        assert_eq!(noisy(clean.clone(), 0.5, None, 6, 2), clean);
+    }
 }
