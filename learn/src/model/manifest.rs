@@ -128,10 +128,15 @@ pub struct Manifest {
     /// Whether the L-to-F MLP predicts `F(k+1) − F(k)` rather than `F(k+1)`.
     #[serde(default)]
     pub residual_l_to_f: bool,
-    /// Whether the lower MLPs (baseline, primitives) predict `L(k+1) − F(k)` rather than
-    /// `L(k+1)`.
+    /// What the lower MLPs (baseline, primitives) predict: the leader state (models from
+    /// before), its change from `F(k)`, or its lead over the plan's `F̂(k+1)`.
     #[serde(default)]
-    pub residual_lower: bool,
+    pub lower_target: crate::lower_target::LowerTarget,
+    /// Model steps of the windows the upper LSTMs were trained on, each from the zero state;
+    /// they run the same way, over the last this many states at every update (see
+    /// [`crate::kernels::LstmStack::windowed`]). 0: trained on whole episodes, run statefully.
+    #[serde(default)]
+    pub upper_window: usize,
     /// Per joint, the fastest leader speed in the demonstrations, rad/s (empty for models
     /// from before): the host limits a planner's reference speed by a margin over it.
     #[serde(default)]

@@ -321,7 +321,7 @@ impl Model {
         if !matches!(shape, NetworkShape::Lstm { .. }) {
             return Err(self.wrong_kind(name, "lstm"));
         }
-        build_lstm(&self.store, name, shape)
+        Ok(build_lstm(&self.store, name, shape)?.windowed(self.manifest.upper_window))
     }
 
     fn wrong_kind(&self, name: &str, kind: &str) -> LearnError {
@@ -384,7 +384,7 @@ impl Model {
     ) -> Result<Box<dyn Planner>, LearnError> {
         let norm = self.manifest.normaliser.clone();
         let n = self.manifest.primitives.len() * config.samples_per_primitive;
-        let (residual, lower) = (self.manifest.residual, self.manifest.residual_lower);
+        let (residual, lower) = (self.manifest.residual, self.manifest.lower_target);
         Ok(match kind {
             PlannerKind::Baseline => Box::new(
                 BaselinePlanner::new(
