@@ -64,8 +64,10 @@ fn demo_smoke_runs_the_whole_pipeline_and_trials_reproduce() {
             for r in results {
                 let outcome = r["outcome"].as_str().unwrap();
                 assert!(OUTCOMES.contains(&outcome), "{task} {planner}: {r}");
+                // The trial ran (its networks are trained for two batches: one may well
+                // fault within the first second).
                 assert!(
-                    r["duration_s"].as_f64().unwrap() > 1.0,
+                    r["duration_s"].as_f64().unwrap() > 0.1,
                     "{task} {planner}: {r}"
                 );
             }
