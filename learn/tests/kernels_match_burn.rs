@@ -80,3 +80,57 @@ fn lstm_kernel_matches_burn_over_a_sequence() {
         assert!(err < 1e-5);
     }
 }
+
+/// Trained on its own predictions (`LstmNet::rollout`), run the same way
+/// (`LstmStack::rollout`): the kernel feeds itself the same inputs and gives the same outputs,
+/// and reads the caller's input only at the anchors.
+#[test]
+fn lstm_rollout_kernel_matches_burn() {
+    let device = Device::flex();
+    device.seed(9);
+    let (inputs, hidden, layers, outputs, steps) = (6usize, 12usize, 2usize, 12usize, 23usize);
+    for (every, residual) in [(4usize, true), (5, false)] {
+        let net = LstmNet::new(inputs, hidden, layers, outputs, &mut Init::new(3), &device).valid();
+        let mut store = TensorStore::new();
+        let entry = net.export("u", &mut store).expect("export");
+        let mut kernel = build_lstm(&store, "u", &entry.shape)
+            .expect("build")
+            .rollout(every, residual)
+            .expect("outputs cover the inputs");
+        let x: Tensor<3> = Tensor::random(
+            [1, steps, inputs],
+            Distribution::Uniform(-2.0, 2.0),
+            &device,
+        );
+        let xs = to_vec(x.clone()).expect("read");
+        let (out, seen) = net.rollout(x, every, residual);
+        let (want, want_seen) = (to_vec(out).expect("read"), to_vec(seen).expect("read"));
+        let (mut got, mut got_seen) = (Vec::new(), Vec::new());
+        for t in 0..steps {
+            // Between anchors the caller's input must not matter.
+            let caller = if t % every == 0 {
+                xs[t * inputs..(t + 1) * inputs].to_vec()
+            } else {
+                vec![99.0; inputs]
+            };
+            got.extend_from_slice(kernel.step(&caller));
+            got_seen.extend_from_slice(kernel.input());
+        }
+        let (err, err_in) = (
+            relative_error(&got, &want),
+            relative_error(&got_seen, &want_seen),
+        );
+        println!(
+            "rollout every {every}, residual {residual}: outputs {err:.2e}, inputs {err_in:.2e}"
+        );
+        assert!(err < 1e-5 && err_in < 1e-5);
+        assert_ne!(
+            &want_seen[inputs..2 * inputs],
+            &xs[inputs..2 * inputs],
+            "step 1 runs on a fed-back prediction"
+        );
+        kernel.reset();
+        kernel.step(&xs[..inputs]);
+        assert_eq!(kernel.input(), &xs[..inputs], "reset re-anchors");
+    }
+}

@@ -96,6 +96,15 @@ pub struct LstmStack {
     history: Vec<f32>,
     filled: usize,
     oldest: usize,
+    /// Read the caller's input every `rollout` steps, in between feed back the first predicted
+    /// state (0 or 1: always the caller's input).
+    rollout: usize,
+    /// The fed-back prediction is a change from the last input, not a state.
+    rollout_residual: bool,
+    /// The input of the last step.
+    input: Vec<f32>,
+    /// Steps since the last reset.
+    steps: usize,
 }
 
 impl LstmStack {
@@ -126,6 +135,7 @@ impl LstmStack {
             });
         }
         let out = vec![0.0; head.outputs()];
+        let input = vec![0.0; layers[0].inputs()];
         Ok(Self {
             layers,
             head,
@@ -134,6 +144,10 @@ impl LstmStack {
             history: Vec::new(),
             filled: 0,
             oldest: 0,
+            rollout: 0,
+            rollout_residual: false,
+            input,
+            steps: 0,
         })
     }
 
@@ -147,6 +161,33 @@ impl LstmStack {
         self.filled = 0;
         self.oldest = 0;
         self
+    }
+
+    /// Runs the way a stack trained on its own predictions was trained
+    /// (`TrainConfig::rollout_steps`): [`step`](Self::step) reads its input at the first
+    /// step and every `every` steps after; in between it feeds itself the first predicted
+    /// state of the step before (the last input plus the predicted change when `residual`).
+    /// 0 or 1 (the default): every input is the caller's.
+    ///
+    /// # Errors
+    /// [`LearnError::Shape`] if the head has fewer outputs than the stack has inputs.
+    pub fn rollout(mut self, every: usize, residual: bool) -> Result<Self, LearnError> {
+        if every > 1 && self.outputs() < self.inputs() {
+            return Err(LearnError::Shape {
+                what: "LSTM outputs fed back as inputs".into(),
+                expected: self.inputs(),
+                found: self.outputs(),
+            });
+        }
+        self.rollout = every;
+        self.rollout_residual = residual;
+        Ok(self)
+    }
+
+    /// The input the last [`step`](Self::step) ran on: the caller's, or the fed-back
+    /// prediction between [`rollout`](Self::rollout) anchors.
+    pub fn input(&self) -> &[f32] {
+        &self.input
     }
 
     /// The window set by [`windowed`](Self::windowed) (0: stateful).
@@ -187,12 +228,29 @@ impl LstmStack {
     /// # Panics
     /// If `x` is shorter than [`inputs`](Self::inputs).
     pub fn step(&mut self, x: &[f32]) -> &[f32] {
+        let n = self.inputs();
+        if self.rollout > 1 && !self.steps.is_multiple_of(self.rollout) {
+            for (i, o) in self.input.iter_mut().zip(&self.out) {
+                *i = if self.rollout_residual { *i + o } else { *o };
+            }
+        } else {
+            self.input.copy_from_slice(&x[..n]);
+        }
+        self.steps += 1;
+        let x = std::mem::take(&mut self.input);
+        self.step_on(&x);
+        self.input = x;
+        &self.out
+    }
+
+    /// [`step`](Self::step) on the input `x` it chose.
+    fn step_on(&mut self, x: &[f32]) {
         if self.window == 0 {
             self.advance(x);
-            return &self.out;
+            return;
         }
         let n = self.inputs();
-        let (w, x) = (self.window, &x[..n]);
+        let w = self.window;
         let slot = if self.filled < w {
             self.filled += 1;
             self.filled - 1
@@ -211,7 +269,6 @@ impl LstmStack {
             self.advance(&history[at * n..(at + 1) * n]);
         }
         self.history = history;
-        &self.out
     }
 
     /// One stateful step of every layer and the head on `x`.
@@ -233,6 +290,7 @@ impl LstmStack {
         }
         self.filled = 0;
         self.oldest = 0;
+        self.steps = 0;
     }
 
     /// The last output of [`step`](Self::step).

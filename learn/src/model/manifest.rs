@@ -137,6 +137,11 @@ pub struct Manifest {
     /// [`crate::kernels::LstmStack::windowed`]). 0: trained on whole episodes, run statefully.
     #[serde(default)]
     pub upper_window: usize,
+    /// The upper LSTMs were trained on their own predictions, anchored to the recording
+    /// every this many model steps, and run the same way (see
+    /// [`crate::kernels::LstmStack::rollout`]). 0: trained and run on the follower state.
+    #[serde(default)]
+    pub upper_rollout: usize,
     /// Per joint, the fastest leader speed in the demonstrations, rad/s (empty for models
     /// from before): the host limits a planner's reference speed by a margin over it.
     #[serde(default)]

@@ -321,7 +321,9 @@ impl Model {
         if !matches!(shape, NetworkShape::Lstm { .. }) {
             return Err(self.wrong_kind(name, "lstm"));
         }
-        Ok(build_lstm(&self.store, name, shape)?.windowed(self.manifest.upper_window))
+        build_lstm(&self.store, name, shape)?
+            .windowed(self.manifest.upper_window)
+            .rollout(self.manifest.upper_rollout, self.manifest.residual)
     }
 
     fn wrong_kind(&self, name: &str, kind: &str) -> LearnError {

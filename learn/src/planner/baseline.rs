@@ -110,7 +110,7 @@ impl Planner for BaselinePlanner {
         self.norm.normalise(follower, f);
         plan.copy_from_slice(self.upper.step(f));
         if self.residual {
-            super::add_state(plan, f);
+            super::add_state(plan, self.upper.input());
         }
         self.lower.forward(&self.lower_in, 1, &mut self.out_norm);
         let (f, plan) = self.lower_in.split_at(d);

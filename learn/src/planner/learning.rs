@@ -126,10 +126,10 @@ impl Planner for LearningPlanner {
         self.norm.normalise(follower, f);
         let up = self.upper.step(f);
         plan.copy_from_slice(&up[..nd]);
-        if self.residual {
-            super::add_state(plan, f);
-        }
         self.proportions.copy_from_slice(&up[nd..]);
+        if self.residual {
+            super::add_state(plan, self.upper.input());
+        }
         softmax(&mut self.proportions);
         self.out_norm.fill(0.0);
         for (mlp, &w) in self.primitives.iter_mut().zip(&self.proportions) {

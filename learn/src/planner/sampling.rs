@@ -41,7 +41,7 @@ pub struct PhaseTimes {
 #[derive(Debug, Clone)]
 enum Target {
     /// The upper LSTM's `F̂(k+1..k+n)`.
-    Upper(LstmStack),
+    Upper(Box<LstmStack>),
     /// A recorded follower trajectory (normalised, `[len × D]`) aligned by time index.
     Playback {
         rows: Vec<f32>,
@@ -92,7 +92,7 @@ impl SamplingPlanner {
     ) -> Result<Self, LearnError> {
         let horizon = upper_horizon(&upper, norm.dim(), 0)?;
         Self::build(
-            Target::Upper(upper),
+            Target::Upper(Box::new(upper)),
             horizon,
             primitives,
             l_to_f,
@@ -252,7 +252,7 @@ impl SamplingPlanner {
             Target::Upper(lstm) => {
                 plan.copy_from_slice(lstm.step(f));
                 if self.residual {
-                    super::add_state(plan, f);
+                    super::add_state(plan, lstm.input());
                 }
             }
             Target::Playback { rows, len, next } => {

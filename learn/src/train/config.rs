@@ -46,6 +46,11 @@ pub struct TrainConfig {
     pub std_floor: f32,
     /// Std of Gaussian noise added to normalised network inputs during training.
     pub input_noise: f32,
+    /// Upper LSTMs train on their own predictions, as they run in closed loop: the recorded
+    /// state is read every `rollout_steps` model steps and in between the LSTM is fed the
+    /// state it predicted; the loss also scores the drift. 0 or 1: teacher forcing (every
+    /// input recorded).
+    pub rollout_steps: usize,
     /// Fraction of each task's episodes held out for validation (whole episodes, see
     /// [`crate::prepare`]).
     pub validation_fraction: f64,
@@ -139,6 +144,7 @@ impl TrainConfig {
             lower_target: crate::lower_target::LowerTarget::FromPlan,
             std_floor: 1.0,
             input_noise: 0.1,
+            rollout_steps: 0,
             validation_fraction: 0.2,
             primitives_per_demo: 10,
             segment_jitter: 0.1,

@@ -154,6 +154,16 @@ pub fn mlp_error(
     Ok(acc.finish(name))
 }
 
+/// Steps of the window at `(p, t0)` inside its episode (whole-episode windows are padded).
+fn valid_steps(data: &Prepared, p: u32, t0: u32) -> usize {
+    if data.whole_episodes {
+        data.steps_of(p)
+            .saturating_sub(t0 as usize / data.decimation.max(1))
+    } else {
+        data.sequence_length
+    }
+}
+
 /// Held-out error of an upper LSTM's first predicted state `F̂(k+1)` over the windows
 /// `samples` (padding past an episode's end left out); `outputs` is the LSTM's output width.
 pub fn lstm_error(
@@ -171,12 +181,7 @@ pub fn lstm_error(
         data.window_batch(chunk, &mut x, &mut yf, &mut yl);
         let pred = to_vec(net.forward(cube(x.clone(), chunk.len(), s, d, device)))?;
         for (b, &(p, t0)) in chunk.iter().enumerate() {
-            let valid = if data.whole_episodes {
-                data.steps_of(p)
-                    .saturating_sub(t0 as usize / data.decimation.max(1))
-            } else {
-                s
-            };
+            let valid = valid_steps(data, p, t0);
             for k in 0..s.min(valid) {
                 let row = b * s + k;
                 let present = &x[row * d..(row + 1) * d];
@@ -187,6 +192,45 @@ pub fn lstm_error(
                     crate::planner::add_state(&mut t, present);
                 }
                 acc.add(&p, &t, present);
+            }
+        }
+    }
+    Ok(acc.finish(name))
+}
+
+/// Held-out drift of an upper LSTM fed its own predictions, as in closed loop: re-anchored
+/// to the recording every `every` model steps, the states it rolls to are scored against the
+/// recorded ones, beside persistence holding the anchor state (standing still).
+pub fn lstm_rollout_error(
+    data: &Prepared,
+    net: &LstmNet,
+    every: usize,
+    name: &str,
+    samples: &[SampleAt],
+    device: &Device,
+) -> Result<Option<HeldOutError>, LearnError> {
+    let (d, s) = (data.dim, data.sequence_length);
+    let every = every.max(1);
+    let mut acc = Acc::new(d);
+    for chunk in samples.chunks(16) {
+        let (mut x, mut yf, mut yl) = (Vec::new(), Vec::new(), Vec::new());
+        data.window_batch(chunk, &mut x, &mut yf, &mut yl);
+        let (_, seen) = net.rollout(
+            cube(x.clone(), chunk.len(), s, d, device),
+            every,
+            data.residual,
+        );
+        let seen = to_vec(seen)?;
+        for (b, &(p, t0)) in chunk.iter().enumerate() {
+            let valid = valid_steps(data, p, t0);
+            for k in 0..s.min(valid) {
+                let row = b * s + k;
+                let anchor = b * s + k - k % every;
+                acc.add(
+                    &seen[row * d..(row + 1) * d],
+                    &x[row * d..(row + 1) * d],
+                    &x[anchor * d..(anchor + 1) * d],
+                );
             }
         }
     }

@@ -127,6 +127,11 @@ fn noisy(
     v
 }
 
+/// Seconds the upper LSTM runs on its own predictions in the held-out free-run check.
+const FREE_RUN_S: f64 = 1.0;
+/// Row name of that check in the held-out table.
+const FREE_RUN_NAME: &str = "upper (free-run 1 s)";
+
 fn mse<const D: usize>(a: Tensor<D>, b: Tensor<D>) -> Tensor<1> {
     (a - b).powi_scalar(2).mean()
 }
@@ -161,8 +166,44 @@ impl Ctx<'_> {
         let (mut x, mut yf, mut yl) = (Vec::new(), Vec::new(), Vec::new());
         p.window_batch(at, &mut x, &mut yf, &mut yl);
         let (b, s, d, n) = (at.len(), p.sequence_length, p.dim, p.horizon);
-        let x = cube(noisy(x, self.cfg.input_noise, rng, d, d), b, s, d, dev);
-        mse(m.forward(x), cube(yf, b, s, n * d, dev))
+        let x = self.lstm_input(x, b, rng, dev);
+        let (out, seen) = m.rollout(x.clone(), self.cfg.rollout_steps, p.residual);
+        mse(
+            self.in_target_frame(out, seen, x, n),
+            cube(yf, b, s, n * d, dev),
+        )
+    }
+
+    /// The upper LSTM's noisy inputs `[B, S, D]`: one noise draw per rollout segment of
+    /// [`TrainConfig::rollout_steps`] states (per state without rollouts), so a segment moves
+    /// as a whole, as if the arm stood elsewhere.
+    fn lstm_input(
+        &self,
+        x: Vec<f32>,
+        b: usize,
+        rng: Option<&mut NoiseRng>,
+        dev: &Device,
+    ) -> Tensor<3> {
+        let (s, d) = (self.data.sequence_length, self.data.dim);
+        let row = d * self.cfg.rollout_steps.max(1);
+        cube(noisy(x, self.cfg.input_noise, rng, row, d), b, s, d, dev)
+    }
+
+    /// Residual predictions `out [B, S, n·D]` made from the inputs `seen` re-expressed as
+    /// changes from the recorded (noisy) inputs `x`, the frame of the targets: on a rolled-out
+    /// step the network must also undo the drift of its own earlier predictions.
+    fn in_target_frame(
+        &self,
+        out: Tensor<3>,
+        seen: Tensor<3>,
+        x: Tensor<3>,
+        n: usize,
+    ) -> Tensor<3> {
+        if self.data.residual && self.cfg.rollout_steps > 1 {
+            out + Tensor::cat(vec![seen - x; n], 2)
+        } else {
+            out
+        }
     }
 
     fn lower_loss(
@@ -234,9 +275,11 @@ fn learning_loss(
     let (mut x, mut yf, mut yl) = (Vec::new(), Vec::new(), Vec::new());
     p.window_batch(at, &mut x, &mut yf, &mut yl);
     let (b, s, d, n, np) = (at.len(), p.sequence_length, p.dim, p.horizon, prims.len());
-    let x = cube(noisy(x, ctx.cfg.input_noise, rng, d, d), b, s, d, dev);
-    let out = m.forward(x.clone());
+    let x = ctx.lstm_input(x, b, rng, dev);
+    let (out, seen) = m.rollout(x.clone(), ctx.cfg.rollout_steps, p.residual);
     let fhat = out.clone().narrow(2, 0, n * d);
+    let fhat_target_frame = ctx.in_target_frame(fhat.clone(), seen.clone(), x, n);
+    let x = seen;
     let w = softmax(out.narrow(2, n * d, np), 2);
     // Residual networks: the plan the primitives see is F(k) plus the predicted changes (the
     // targets `yf`, `yl` are changes too, and the proportions sum to 1).
@@ -251,7 +294,7 @@ fn learning_loss(
         let o = prim.forward(lower_in.clone(), ctx.cfg.activation);
         lhat = lhat + o * w.clone().narrow(2, k, 1);
     }
-    mse(fhat, cube(yf, b, s, n * d, dev)) + mse(lhat, cube(yl, b, s, d, dev))
+    mse(fhat_target_frame, cube(yf, b, s, n * d, dev)) + mse(lhat, cube(yl, b, s, d, dev))
 }
 
 /// Reads the LeRobotDataset v3 folder `dataset_dir` (episodes filtered by
@@ -372,6 +415,7 @@ pub fn train_demonstrations(
     let mut store = TensorStore::new();
     let mut networks = Vec::new();
     let seed = |k: u64| config.seed.wrapping_mul(1_000_003).wrapping_add(k);
+    let free_run_steps = (FREE_RUN_S / config.model_period_s).round().max(1.0) as usize;
 
     let upper = LstmNet::new(
         d,
@@ -396,6 +440,14 @@ pub fn train_demonstrations(
         &upper.valid(),
         n * d,
         names::UPPER,
+        &prepared.windows.1,
+        &plain,
+    )?);
+    held_out.extend(held_out::lstm_rollout_error(
+        &prepared,
+        &upper.valid(),
+        free_run_steps,
+        FREE_RUN_NAME,
         &prepared.windows.1,
         &plain,
     )?);
@@ -559,6 +611,11 @@ pub fn train_demonstrations(
             0
         } else {
             prepared.sequence_length
+        },
+        upper_rollout: if config.rollout_steps > 1 {
+            config.rollout_steps
+        } else {
+            0
         },
         demonstrated_speed: demonstrated_speed(data),
         dataset: DatasetInfo {

@@ -202,6 +202,56 @@ impl LstmNet {
         self.head.forward(seq)
     }
 
+    /// Runs whole windows from zero state on the network's own predictions, as it runs in
+    /// closed loop: `x [B, S, D]` (D = the state width) is read every `every` steps (and at
+    /// step 0); between those the input is the previous input plus the first predicted state
+    /// change (`residual`) or the first predicted state. Returns the outputs `[B, S, outputs]`
+    /// and the inputs the network saw `[B, S, D]`. `every ≤ 1` is [`LstmNet::forward`].
+    pub fn rollout(&self, x: Tensor<3>, every: usize, residual: bool) -> (Tensor<3>, Tensor<3>) {
+        if every <= 1 {
+            return (self.forward(x.clone()), x);
+        }
+        let [b, s, d] = x.dims();
+        let h_n = self.hidden();
+        let device = x.device();
+        let mut h: Vec<Tensor<2>> = vec![Tensor::zeros([b, h_n], &device); self.layers.len()];
+        let mut c = h.clone();
+        let mut outs: Vec<Tensor<3>> = Vec::with_capacity(s);
+        let mut ins: Vec<Tensor<3>> = Vec::with_capacity(s);
+        let mut input: Tensor<2> = Tensor::zeros([b, d], &device);
+        for t in 0..s {
+            input = match outs.last() {
+                Some(out) if t % every != 0 => {
+                    let step: Tensor<2> = out.clone().narrow(2, 0, d).reshape([b, d]);
+                    if residual {
+                        input + step
+                    } else {
+                        step
+                    }
+                }
+                _ => x.clone().narrow(1, t, 1).reshape([b, d]),
+            };
+            let mut v = input.clone();
+            for (k, layer) in self.layers.iter().enumerate() {
+                let z = layer.input.forward(v) + layer.recurrent.forward(h[k].clone());
+                let mut gates = z.chunk(4, 1).into_iter();
+                let (Some(i), Some(f), Some(g), Some(o)) =
+                    (gates.next(), gates.next(), gates.next(), gates.next())
+                else {
+                    unreachable!("4H splits into four gates");
+                };
+                c[k] = sigmoid(f) * c[k].clone() + sigmoid(i) * tanh(g);
+                h[k] = sigmoid(o) * tanh(c[k].clone());
+                v = h[k].clone();
+            }
+            let out = self.head.forward(v);
+            let n_out = out.dims()[1];
+            outs.push(out.reshape([b, 1, n_out]));
+            ins.push(input.clone().reshape([b, 1, d]));
+        }
+        (Tensor::cat(outs, 1), Tensor::cat(ins, 1))
+    }
+
     /// Writes the layers and head into `store` and returns the manifest entry.
     pub fn export(&self, name: &str, store: &mut TensorStore) -> Result<NetworkEntry, LearnError> {
         let h = self.hidden();
