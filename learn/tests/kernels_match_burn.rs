@@ -89,13 +89,13 @@ fn lstm_rollout_kernel_matches_burn() {
     let device = Device::flex();
     device.seed(9);
     let (inputs, hidden, layers, outputs, steps) = (6usize, 12usize, 2usize, 12usize, 23usize);
-    for (every, residual) in [(4usize, true), (5, false)] {
+    for (every, pull, residual) in [(4usize, 0.0f32, true), (5, 0.0, false), (6, 0.2, true)] {
         let net = LstmNet::new(inputs, hidden, layers, outputs, &mut Init::new(3), &device).valid();
         let mut store = TensorStore::new();
         let entry = net.export("u", &mut store).expect("export");
         let mut kernel = build_lstm(&store, "u", &entry.shape)
             .expect("build")
-            .rollout(every, residual)
+            .rollout(every, pull, residual)
             .expect("outputs cover the inputs");
         let x: Tensor<3> = Tensor::random(
             [1, steps, inputs],
@@ -103,12 +103,12 @@ fn lstm_rollout_kernel_matches_burn() {
             &device,
         );
         let xs = to_vec(x.clone()).expect("read");
-        let (out, seen) = net.rollout(x, every, residual);
+        let (out, seen) = net.rollout(x, every, pull, residual);
         let (want, want_seen) = (to_vec(out).expect("read"), to_vec(seen).expect("read"));
         let (mut got, mut got_seen) = (Vec::new(), Vec::new());
         for t in 0..steps {
             // Between anchors the caller's input must not matter.
-            let caller = if t % every == 0 {
+            let caller = if t % every == 0 || pull > 0.0 {
                 xs[t * inputs..(t + 1) * inputs].to_vec()
             } else {
                 vec![99.0; inputs]

@@ -101,6 +101,9 @@ pub struct LstmStack {
     rollout: usize,
     /// The fed-back prediction is a change from the last input, not a state.
     rollout_residual: bool,
+    /// Fraction of the way from the fed-back prediction to the caller's input taken at every
+    /// step between anchors.
+    rollout_pull: f32,
     /// The input of the last step.
     input: Vec<f32>,
     /// Steps since the last reset.
@@ -146,6 +149,7 @@ impl LstmStack {
             oldest: 0,
             rollout: 0,
             rollout_residual: false,
+            rollout_pull: 0.0,
             input,
             steps: 0,
         })
@@ -166,12 +170,13 @@ impl LstmStack {
     /// Runs the way a stack trained on its own predictions was trained
     /// (`TrainConfig::rollout_steps`): [`step`](Self::step) reads its input at the first
     /// step and every `every` steps after; in between it feeds itself the first predicted
-    /// state of the step before (the last input plus the predicted change when `residual`).
-    /// 0 or 1 (the default): every input is the caller's.
+    /// state of the step before (the last input plus the predicted change when `residual`),
+    /// moved the fraction `pull` of the way to the caller's input. `every` 0 or 1 (the
+    /// default): every input is the caller's.
     ///
     /// # Errors
     /// [`LearnError::Shape`] if the head has fewer outputs than the stack has inputs.
-    pub fn rollout(mut self, every: usize, residual: bool) -> Result<Self, LearnError> {
+    pub fn rollout(mut self, every: usize, pull: f32, residual: bool) -> Result<Self, LearnError> {
         if every > 1 && self.outputs() < self.inputs() {
             return Err(LearnError::Shape {
                 what: "LSTM outputs fed back as inputs".into(),
@@ -181,6 +186,7 @@ impl LstmStack {
         }
         self.rollout = every;
         self.rollout_residual = residual;
+        self.rollout_pull = pull;
         Ok(self)
     }
 
@@ -230,8 +236,10 @@ impl LstmStack {
     pub fn step(&mut self, x: &[f32]) -> &[f32] {
         let n = self.inputs();
         if self.rollout > 1 && !self.steps.is_multiple_of(self.rollout) {
-            for (i, o) in self.input.iter_mut().zip(&self.out) {
-                *i = if self.rollout_residual { *i + o } else { *o };
+            let pull = self.rollout_pull;
+            for ((i, o), x) in self.input.iter_mut().zip(&self.out).zip(x) {
+                let own = if self.rollout_residual { *i + o } else { *o };
+                *i = own + pull * (x - own);
             }
         } else {
             self.input.copy_from_slice(&x[..n]);

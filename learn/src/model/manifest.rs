@@ -142,6 +142,10 @@ pub struct Manifest {
     /// [`crate::kernels::LstmStack::rollout`]). 0: trained and run on the follower state.
     #[serde(default)]
     pub upper_rollout: usize,
+    /// Between those anchors, the fraction of the way from the LSTM's own predicted state to
+    /// the follower state it moves at every step (0: none).
+    #[serde(default)]
+    pub upper_rollout_pull: f32,
     /// Per joint, the fastest leader speed in the demonstrations, rad/s (empty for models
     /// from before): the host limits a planner's reference speed by a margin over it.
     #[serde(default)]

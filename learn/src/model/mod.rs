@@ -323,7 +323,11 @@ impl Model {
         }
         build_lstm(&self.store, name, shape)?
             .windowed(self.manifest.upper_window)
-            .rollout(self.manifest.upper_rollout, self.manifest.residual)
+            .rollout(
+                self.manifest.upper_rollout,
+                self.manifest.upper_rollout_pull,
+                self.manifest.residual,
+            )
     }
 
     fn wrong_kind(&self, name: &str, kind: &str) -> LearnError {

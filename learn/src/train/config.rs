@@ -51,6 +51,9 @@ pub struct TrainConfig {
     /// state it predicted; the loss also scores the drift. 0 or 1: teacher forcing (every
     /// input recorded).
     pub rollout_steps: usize,
+    /// Between those anchors, the fraction of the way from its own predicted state to the
+    /// recorded (in closed loop: the follower's) state the LSTM's input moves at every step.
+    pub rollout_pull: f32,
     /// Fraction of each task's episodes held out for validation (whole episodes, see
     /// [`crate::prepare`]).
     pub validation_fraction: f64,
@@ -144,7 +147,18 @@ impl TrainConfig {
             lower_target: crate::lower_target::LowerTarget::FromPlan,
             std_floor: 1.0,
             input_noise: 0.1,
-            rollout_steps: 0,
+            // The upper LSTMs run on their own plan, re-anchored to the follower every 32 model
+            // steps (1.28 s), and train that way. Teacher-forced, their one-step error beat
+            // persistence 10-fold, but fed their own predictions they drifted up to 1.2 rad
+            // within an episode, and in closed loop the arm kept moving past the grasp pose:
+            // 0 of 10 tuning trials (dataset of seed 2, trials 5000–5009) for baseline,
+            // sampling and learning-based. Anchored every 8 / 16 / 32 / 64 / 1000 steps they
+            // placed the sponge in 1/0/0, 1/1/0, 10/0/10, 2/3/0 and 8/5/8 of 10 (training seed
+            // 0); at 32 with training seeds 3 and 7 (80 epochs) baseline 10 and 7, learning 5
+            // and 9 of 10. Pulled 5 % of the way to the follower at every step instead
+            // (`rollout_pull` 0.05, no anchors): 0/0/5.
+            rollout_steps: 32,
+            rollout_pull: 0.0,
             validation_fraction: 0.2,
             primitives_per_demo: 10,
             segment_jitter: 0.1,
@@ -206,11 +220,15 @@ impl TrainConfig {
             std_floor: 0.05,
             learning_rate: 3e-3,
             batches_per_epoch: 50,
-            max_epochs: 40,
+            // Trained on its own predictions, the right-to-left upper LSTM still improved at
+            // epoch 39 of 40; with 80 epochs and patience 12 the learning-based model placed
+            // the sponge in 5 and 9 of 10 tuning trials (training seeds 3, 7) against 1 of 10
+            // (seed 7) with 40 and 6.
+            max_epochs: 80,
             // About where the quick preset's primitives had their best epoch when they were
             // validated on their segments' tails (median 13.5 of 50 in the session-5 demo).
             max_epochs_unvalidated: 12,
-            patience: 6,
+            patience: 12,
             validation_batches: 4,
             ..Self::paper()
         }

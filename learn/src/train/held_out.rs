@@ -218,6 +218,7 @@ pub fn lstm_rollout_error(
         let (_, seen) = net.rollout(
             cube(x.clone(), chunk.len(), s, d, device),
             every,
+            0.0,
             data.residual,
         );
         let seen = to_vec(seen)?;

@@ -167,7 +167,12 @@ impl Ctx<'_> {
         p.window_batch(at, &mut x, &mut yf, &mut yl);
         let (b, s, d, n) = (at.len(), p.sequence_length, p.dim, p.horizon);
         let x = self.lstm_input(x, b, rng, dev);
-        let (out, seen) = m.rollout(x.clone(), self.cfg.rollout_steps, p.residual);
+        let (out, seen) = m.rollout(
+            x.clone(),
+            self.cfg.rollout_steps,
+            self.cfg.rollout_pull,
+            p.residual,
+        );
         mse(
             self.in_target_frame(out, seen, x, n),
             cube(yf, b, s, n * d, dev),
@@ -276,7 +281,12 @@ fn learning_loss(
     p.window_batch(at, &mut x, &mut yf, &mut yl);
     let (b, s, d, n, np) = (at.len(), p.sequence_length, p.dim, p.horizon, prims.len());
     let x = ctx.lstm_input(x, b, rng, dev);
-    let (out, seen) = m.rollout(x.clone(), ctx.cfg.rollout_steps, p.residual);
+    let (out, seen) = m.rollout(
+        x.clone(),
+        ctx.cfg.rollout_steps,
+        ctx.cfg.rollout_pull,
+        p.residual,
+    );
     let fhat = out.clone().narrow(2, 0, n * d);
     let fhat_target_frame = ctx.in_target_frame(fhat.clone(), seen.clone(), x, n);
     let x = seen;
@@ -616,6 +626,11 @@ pub fn train_demonstrations(
             config.rollout_steps
         } else {
             0
+        },
+        upper_rollout_pull: if config.rollout_steps > 1 {
+            config.rollout_pull
+        } else {
+            0.0
         },
         demonstrated_speed: demonstrated_speed(data),
         dataset: DatasetInfo {

@@ -205,9 +205,16 @@ impl LstmNet {
     /// Runs whole windows from zero state on the network's own predictions, as it runs in
     /// closed loop: `x [B, S, D]` (D = the state width) is read every `every` steps (and at
     /// step 0); between those the input is the previous input plus the first predicted state
-    /// change (`residual`) or the first predicted state. Returns the outputs `[B, S, outputs]`
+    /// change (`residual`) or the first predicted state, moved the fraction `pull` of the way
+    /// to the recorded state. Returns the outputs `[B, S, outputs]`
     /// and the inputs the network saw `[B, S, D]`. `every ≤ 1` is [`LstmNet::forward`].
-    pub fn rollout(&self, x: Tensor<3>, every: usize, residual: bool) -> (Tensor<3>, Tensor<3>) {
+    pub fn rollout(
+        &self,
+        x: Tensor<3>,
+        every: usize,
+        pull: f32,
+        residual: bool,
+    ) -> (Tensor<3>, Tensor<3>) {
         if every <= 1 {
             return (self.forward(x.clone()), x);
         }
@@ -223,10 +230,12 @@ impl LstmNet {
             input = match outs.last() {
                 Some(out) if t % every != 0 => {
                     let step: Tensor<2> = out.clone().narrow(2, 0, d).reshape([b, d]);
-                    if residual {
-                        input + step
+                    let own = if residual { input + step } else { step };
+                    if pull > 0.0 {
+                        let recorded: Tensor<2> = x.clone().narrow(1, t, 1).reshape([b, d]);
+                        own * (1.0 - pull) + recorded * pull
                     } else {
-                        step
+                        own
                     }
                 }
                 _ => x.clone().narrow(1, t, 1).reshape([b, d]),
