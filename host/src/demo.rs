@@ -312,7 +312,9 @@ fn report_markdown(
         "## Do the networks beat \"no change\"?\n\nOpen-loop error on the held-out \
          demonstrations (whole episodes never trained on), mean squared error in normalised \
          units, beside persistence (the present follower state as the prediction). A network \
-         whose θ error is not below persistence's is not trained.\n"
+         whose θ error is not below persistence's is not trained. The row `upper (free-run \
+         1 s)` feeds the upper LSTM its own predictions for a second at a time, as it runs in \
+         closed loop, beside standing still for that second.\n"
     );
     for (task, rows) in held_out {
         let _ = writeln!(
