@@ -126,7 +126,7 @@ fn qemu_board_end_to_end() {
         eprintln!("QEMU ({status:?}) printed:\n{output}");
         std::panic::resume_unwind(panic);
     }
-    // The host closed its last session with the board Stopped: after IDLE_EXIT_S (2 s) of
+    // The host closed its last session with the board Stopped: after IDLE_EXIT_S (10 s) of
     // device time without a frame the firmware exits through semihosting with status 0.
     let quiet = Instant::now();
     let (status, output) = board

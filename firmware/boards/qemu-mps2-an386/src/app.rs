@@ -10,8 +10,11 @@
 //!
 //! The run ends when no valid frame has arrived for [`IDLE_EXIT_S`] seconds of device time
 //! (the host closed its session or died), with [`ExitReason::HostQuietWhileStopped`] if the
-//! host left the board Stopped and [`ExitReason::HostQuietWhile`] otherwise. The time starts
-//! at power-up, so a host must say something within that time of connecting.
+//! host left the board Stopped and [`ExitReason::HostQuietWhile`] otherwise. Before the first
+//! valid frame the limit is [`FIRST_FRAME_S`]: QEMU starts the core when the host connects,
+//! and device time runs several times faster than wall time, so a host process that is
+//! scheduled late on a loaded machine (2 s of device time passed before its first frame in
+//! one CI-like run) must not find the board gone.
 
 use crate::exit::ExitReason;
 use crate::plant::SimJoint;
@@ -32,8 +35,13 @@ pub const IDENTITY: BoardIdentity = BoardIdentity {
     ],
 };
 
-/// Device time without a valid frame after which the run ends, s.
-pub const IDLE_EXIT_S: u32 = 2;
+/// Device time without a valid frame after which the run ends, s. Long enough for a host to
+/// close one session and open the next on a loaded machine (device time runs faster than wall
+/// time on QEMU).
+pub const IDLE_EXIT_S: u32 = 10;
+
+/// Device time from power-up within which the first valid frame must come, s.
+pub const FIRST_FRAME_S: u32 = 30;
 
 /// Most received bytes handed to the controller per loop iteration (the rest wait in the
 /// UART / QEMU's socket until the next period).
@@ -52,6 +60,7 @@ pub struct App<S> {
     frames_seen: u32,
     last_frame_period: u64,
     idle_periods: u64,
+    first_frame_periods: u64,
 }
 
 impl<S: Read<u8> + Write<u8>> App<S> {
@@ -68,6 +77,7 @@ impl<S: Read<u8> + Write<u8>> App<S> {
             frames_seen: 0,
             last_frame_period: 0,
             idle_periods: u64::from(IDLE_EXIT_S) * u64::from(hz),
+            first_frame_periods: u64::from(FIRST_FRAME_S) * u64::from(hz),
         }
     }
 
@@ -142,7 +152,12 @@ impl<S: Read<u8> + Write<u8>> App<S> {
             self.last_frame_period = now;
             return None;
         }
-        if now.wrapping_sub(self.last_frame_period) < self.idle_periods {
+        let limit = if self.frames_seen == 0 {
+            self.first_frame_periods
+        } else {
+            self.idle_periods
+        };
+        if now.wrapping_sub(self.last_frame_period) < limit {
             return None;
         }
         Some(match self.board.controller().mode() {
@@ -323,6 +338,24 @@ mod tests {
         assert_eq!(periods, 1001 + idle);
         assert_eq!(reason, ExitReason::HostQuietWhileStopped);
         assert_eq!(reason.status(), 0);
+    }
+
+    #[test]
+    fn a_host_gets_the_first_frame_grace_before_its_first_frame() {
+        let mut app = app();
+        let grace = u64::from(FIRST_FRAME_S) * u64::from(IDENTITY.current_loop_hz);
+        let idle = u64::from(IDLE_EXIT_S) * u64::from(IDENTITY.current_loop_hz);
+        assert!(grace > idle);
+        let mut periods = 0u64;
+        let reason = loop {
+            periods += 1;
+            if let Some(r) = app.step() {
+                break r;
+            }
+            assert!(periods <= grace, "no exit after {periods} periods");
+        };
+        assert_eq!(periods, grace);
+        assert_eq!(reason, ExitReason::HostQuietWhileStopped);
     }
 
     #[test]

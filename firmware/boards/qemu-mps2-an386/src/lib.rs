@@ -24,7 +24,7 @@ pub mod exit;
 pub mod plant;
 pub mod uart;
 
-pub use app::{App, IDENTITY, IDLE_EXIT_S};
+pub use app::{App, FIRST_FRAME_S, IDENTITY, IDLE_EXIT_S};
 pub use exit::ExitReason;
 pub use plant::{new_joint, SimJoint};
 pub use uart::CmsdkUart;
