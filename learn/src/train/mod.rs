@@ -146,6 +146,16 @@ fn mlp_sizes(input: usize, size: MlpSize, output: usize) -> Vec<usize> {
     s
 }
 
+/// One run of an upper LSTM over a batch ([`Ctx::run_upper`]).
+struct UpperRun {
+    /// Raw outputs `[B, S, outputs]`.
+    out: Tensor<3>,
+    /// The inputs it saw `[B, S, D]` (its own predictions between rollout anchors).
+    seen: Tensor<3>,
+    /// Its predicted plan `[B, S, n·D]` in the targets' frame.
+    plan: Tensor<3>,
+}
+
 struct Ctx<'a> {
     cfg: &'a TrainConfig,
     data: &'a Prepared,
@@ -166,49 +176,39 @@ impl Ctx<'_> {
         let (mut x, mut yf, mut yl) = (Vec::new(), Vec::new(), Vec::new());
         p.window_batch(at, &mut x, &mut yf, &mut yl);
         let (b, s, d, n) = (at.len(), p.sequence_length, p.dim, p.horizon);
-        let x = self.lstm_input(x, b, rng, dev);
-        let (out, seen) = m.rollout(
-            x.clone(),
-            self.cfg.rollout_steps,
-            self.cfg.rollout_pull,
-            p.residual,
-        );
-        mse(
-            self.in_target_frame(out, seen, x, n),
-            cube(yf, b, s, n * d, dev),
-        )
+        let run = self.run_upper(m, x, b, rng, dev);
+        mse(run.plan, cube(yf, b, s, n * d, dev))
     }
 
-    /// The upper LSTM's noisy inputs `[B, S, D]`: one noise draw per rollout segment of
-    /// [`TrainConfig::rollout_steps`] states (per state without rollouts), so a segment moves
-    /// as a whole, as if the arm stood elsewhere.
-    fn lstm_input(
+    /// Runs an upper LSTM on the batch `x` (`[B, S, D]` flat) the way it runs in closed loop
+    /// ([`TrainConfig::rollout_steps`]), with input noise drawn once per rollout segment (per
+    /// state without rollouts), so a segment moves as a whole, as if the arm stood elsewhere.
+    fn run_upper(
         &self,
+        m: &LstmNet,
         x: Vec<f32>,
         b: usize,
         rng: Option<&mut NoiseRng>,
         dev: &Device,
-    ) -> Tensor<3> {
-        let (s, d) = (self.data.sequence_length, self.data.dim);
+    ) -> UpperRun {
+        let (s, d, n) = (self.data.sequence_length, self.data.dim, self.data.horizon);
         let row = d * self.cfg.rollout_steps.max(1);
-        cube(noisy(x, self.cfg.input_noise, rng, row, d), b, s, d, dev)
-    }
-
-    /// Residual predictions `out [B, S, n·D]` made from the inputs `seen` re-expressed as
-    /// changes from the recorded (noisy) inputs `x`, the frame of the targets: on a rolled-out
-    /// step the network must also undo the drift of its own earlier predictions.
-    fn in_target_frame(
-        &self,
-        out: Tensor<3>,
-        seen: Tensor<3>,
-        x: Tensor<3>,
-        n: usize,
-    ) -> Tensor<3> {
-        if self.data.residual && self.cfg.rollout_steps > 1 {
-            out + Tensor::cat(vec![seen - x; n], 2)
-        } else {
-            out
+        let x = cube(noisy(x, self.cfg.input_noise, rng, row, d), b, s, d, dev);
+        let rolled = self.data.residual && self.cfg.rollout_steps > 1;
+        let (out, seen) = m.rollout(
+            x.clone(),
+            self.cfg.rollout_steps,
+            self.cfg.rollout_pull,
+            self.data.residual,
+        );
+        let mut plan = out.clone().narrow(2, 0, n * d);
+        if rolled {
+            // Residual predictions from the inputs the LSTM saw, re-expressed as changes from
+            // the recorded (noisy) inputs, the targets' frame: on a rolled-out step the network
+            // must also undo the drift of its own earlier predictions.
+            plan = plan + Tensor::cat(vec![seen.clone() - x; n], 2);
         }
+        UpperRun { out, seen, plan }
     }
 
     fn lower_loss(
@@ -280,16 +280,12 @@ fn learning_loss(
     let (mut x, mut yf, mut yl) = (Vec::new(), Vec::new(), Vec::new());
     p.window_batch(at, &mut x, &mut yf, &mut yl);
     let (b, s, d, n, np) = (at.len(), p.sequence_length, p.dim, p.horizon, prims.len());
-    let x = ctx.lstm_input(x, b, rng, dev);
-    let (out, seen) = m.rollout(
-        x.clone(),
-        ctx.cfg.rollout_steps,
-        ctx.cfg.rollout_pull,
-        p.residual,
-    );
+    let UpperRun {
+        out,
+        seen: x,
+        plan: fhat_target_frame,
+    } = ctx.run_upper(m, x, b, rng, dev);
     let fhat = out.clone().narrow(2, 0, n * d);
-    let fhat_target_frame = ctx.in_target_frame(fhat.clone(), seen.clone(), x, n);
-    let x = seen;
     let w = softmax(out.narrow(2, n * d, np), 2);
     // Residual networks: the plan the primitives see is F(k) plus the predicted changes (the
     // targets `yf`, `yl` are changes too, and the proportions sum to 1).
