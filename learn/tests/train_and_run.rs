@@ -2,7 +2,7 @@
 //! run every planner, and refuse mismatching models naming the file, field and value.
 #![cfg(feature = "train")]
 
-use learn::model::{Expectation, Model, PlannerKind, MANIFEST_FILE};
+use learn::model::{names, Expectation, Model, PlannerKind, MANIFEST_FILE};
 use learn::planner::SamplingConfig;
 use learn::synthetic::demonstrations as synthetic;
 use learn::train::{train_demonstrations, Progress, TrainConfig};
@@ -74,6 +74,28 @@ fn train_save_load_and_run_every_planner() {
             assert!(out.iter().all(|v| v.is_finite()), "{}: {out:?}", p.name());
         }
     }
+
+    // Trained on its own predictions anchored every K steps, the upper LSTM runs anchored at
+    // its first step only (`run_anchor_steps` 0); a model from before the field ran as trained.
+    let k = model.manifest().upper_rollout;
+    assert!(k > 1, "quick preset trains on rollouts, K = {k}");
+    assert_eq!(model.manifest().upper_run_anchor, Some(0));
+    let reads = |m: &Model| {
+        let mut lstm = m.lstm(names::UPPER).expect("upper");
+        let n = lstm.inputs();
+        (0..2 * k + 1)
+            .filter(|&t| {
+                let x = vec![t as f32 + 1.0; n];
+                lstm.step(&x);
+                lstm.input() == x.as_slice()
+            })
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(reads(&model), vec![0]);
+    let mut before = model.manifest().clone();
+    before.upper_run_anchor = None;
+    let before = Model::new(before, model.store().clone()).expect("same shapes");
+    assert_eq!(reads(&before), vec![0, k, 2 * k]);
 
     // Refusals name the file, the field and the values.
     let wrong_robot = Expectation {

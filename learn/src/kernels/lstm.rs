@@ -110,6 +110,10 @@ pub struct LstmStack {
     steps: usize,
 }
 
+/// [`LstmStack::rollout`]'s `every` for a stack that reads the caller's input at the first
+/// step only and then runs on its own predictions.
+pub const FIRST_INPUT_ONLY: usize = usize::MAX;
+
 impl LstmStack {
     /// Chains `layers` (each layer's hidden size must equal the next one's inputs) and the head.
     pub fn new(layers: Vec<LstmLayer>, head: Dense) -> Result<Self, LearnError> {
@@ -172,7 +176,7 @@ impl LstmStack {
     /// step and every `every` steps after; in between it feeds itself the first predicted
     /// state of the step before (the last input plus the predicted change when `residual`),
     /// moved the fraction `pull` of the way to the caller's input. `every` 0 or 1 (the
-    /// default): every input is the caller's.
+    /// default): every input is the caller's; [`FIRST_INPUT_ONLY`]: only the first.
     ///
     /// # Errors
     /// [`LearnError::Shape`] if the head has fewer outputs than the stack has inputs.

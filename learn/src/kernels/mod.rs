@@ -11,5 +11,5 @@ pub mod mlp;
 pub use dense::{Dense, Precision};
 pub use integer::QuantScratch;
 pub use isa::Isa;
-pub use lstm::{LstmLayer, LstmStack};
+pub use lstm::{LstmLayer, LstmStack, FIRST_INPUT_ONLY};
 pub use mlp::{Activation, Mlp};

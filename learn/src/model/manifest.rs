@@ -146,6 +146,12 @@ pub struct Manifest {
     /// the follower state it moves at every step (0: none).
     #[serde(default)]
     pub upper_rollout_pull: f32,
+    /// How the upper LSTMs of a model trained on their own predictions run: they read the
+    /// follower state at the first step and every this many model steps after, in between
+    /// they feed themselves their plan. 0: at the first step only. Missing (models from
+    /// before): every `upper_rollout` steps, as they were trained.
+    #[serde(default)]
+    pub upper_run_anchor: Option<usize>,
     /// Per joint, the fastest leader speed in the demonstrations, rad/s (empty for models
     /// from before): the host limits a planner's reference speed by a margin over it.
     #[serde(default)]

@@ -324,10 +324,21 @@ impl Model {
         build_lstm(&self.store, name, shape)?
             .windowed(self.manifest.upper_window)
             .rollout(
-                self.manifest.upper_rollout,
+                self.upper_anchor(),
                 self.manifest.upper_rollout_pull,
                 self.manifest.residual,
             )
+    }
+
+    /// The anchor period the upper LSTMs run with ([`LstmStack::rollout`]'s `every`).
+    fn upper_anchor(&self) -> usize {
+        let trained = self.manifest.upper_rollout;
+        match self.manifest.upper_run_anchor {
+            _ if trained <= 1 => trained,
+            None => trained,
+            Some(0) => crate::kernels::FIRST_INPUT_ONLY,
+            Some(every) => every,
+        }
     }
 
     fn wrong_kind(&self, name: &str, kind: &str) -> LearnError {

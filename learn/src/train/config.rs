@@ -54,6 +54,10 @@ pub struct TrainConfig {
     /// Between those anchors, the fraction of the way from its own predicted state to the
     /// recorded (in closed loop: the follower's) state the LSTM's input moves at every step.
     pub rollout_pull: f32,
+    /// How a model trained with `rollout_steps` runs: its upper LSTMs read the follower state
+    /// at the first step and every this many model steps after, in between they run on their
+    /// own plan (manifest `upper_run_anchor`). 0: at the first step only.
+    pub run_anchor_steps: usize,
     /// Fraction of each task's episodes held out for validation (whole episodes, see
     /// [`crate::prepare`]).
     pub validation_fraction: f64,
@@ -159,6 +163,13 @@ impl TrainConfig {
             // (`rollout_pull` 0.05, no anchors): 0/0/5.
             rollout_steps: 32,
             rollout_pull: 0.0,
+            // Trained anchored every 32 steps, they run best anchored only at the start: each
+            // re-anchor adopts the follower's lag and the primitives' gripper lead (+0.15 to
+            // +0.35 N·m, which closes the gripper on the approach) as a new plan. Same models,
+            // tuning trials 5000–5009 (baseline / sampling / learning-based of 10): seed-2
+            // tuning model 10/0/5 anchored every 32, 10/8/10 at the start only; the seed-1
+            // demo model 8/1/10 and 10/10/10.
+            run_anchor_steps: 0,
             validation_fraction: 0.2,
             primitives_per_demo: 10,
             segment_jitter: 0.1,

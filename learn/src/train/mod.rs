@@ -628,6 +628,7 @@ pub fn train_demonstrations(
         } else {
             0.0
         },
+        upper_run_anchor: (config.rollout_steps > 1).then_some(config.run_anchor_steps),
         demonstrated_speed: demonstrated_speed(data),
         dataset: DatasetInfo {
             hash: data.dataset_hash.clone(),
