@@ -10,9 +10,13 @@ use anyhow::{Context, Result};
 use clap::Args;
 use host::report::{markdown_table, plot_proportions, plot_rates, Cell, Table};
 use learn::model::PlannerKind;
+use learn::train::Progress;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Instant;
+use tokio::sync::Semaphore;
+use tokio::task::JoinSet;
 
 /// The primitive demonstrations (DESIGN §1: five pick-and-place primitives).
 const PRIMITIVE_TASKS: [&str; 5] = [
@@ -64,6 +68,52 @@ pub struct DemoArgs {
     /// Robot description file.
     #[arg(long, default_value = "robots/crane-x7.toml")]
     robot: PathBuf,
+    /// Models trained per validation task, with training seeds `--seed`, `--seed` + 1, …:
+    /// each cell pools their trials (Wilson interval over N × trials) and the report lists
+    /// every seed's rate.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=100))]
+    training_seeds: u64,
+    /// Trainings and evaluation cells run at once (default: the machine's cores). The
+    /// results do not depend on it.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=256))]
+    jobs: Option<u64>,
+}
+
+/// One model the demo trained.
+struct Trained {
+    /// Index into [`TARGET_TASKS`].
+    task: usize,
+    /// Training seed.
+    seed: u64,
+    /// Model folder.
+    dir: PathBuf,
+    /// Its open-loop errors on the held-out episodes.
+    held_out: Vec<learn::train::HeldOutError>,
+}
+
+/// One evaluated cell of one model.
+struct Evaluated {
+    /// The model's training seed.
+    seed: u64,
+    report: host::eval::EvalReport,
+    /// The first trial's proportions.
+    trace: host::eval::ProportionTrace,
+}
+
+/// The sub-folder of a model and of its trials when several training seeds run (`seed-S`),
+/// else none.
+fn seed_tag(seed: u64, several: bool) -> String {
+    if several {
+        format!("seed-{seed}")
+    } else {
+        String::new()
+    }
+}
+
+/// Where the model of `task` trained with `seed` goes: `models/<task>`, or
+/// `models/<task>/seed-<seed>` when several training seeds run.
+fn model_dir(out: &Path, task: &str, seed: u64, several: bool) -> PathBuf {
+    out.join("models").join(task).join(seed_tag(seed, several))
 }
 
 /// Runs the whole experiment (see the module docs).
@@ -126,92 +176,170 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     }
     let record_s = t_record.elapsed().as_secs_f64();
 
-    // 2. Models, one per validation task.
+    // 2. Models: one per validation task and training seed, `jobs` trainings at once.
     let t_train = Instant::now();
-    let mut models = Vec::new();
-    let mut held_out = Vec::new();
-    for (task, _) in TARGET_TASKS {
-        println!("[2/4] training the models for {task}");
-        let mut cfg = train_config(
-            &args.preset,
-            None,
-            Some(task.to_string()),
-            Some(&PRIMITIVE_TASKS.join(",")),
-            "success",
-        )?;
-        cfg.seed = args.seed;
-        if args.smoke {
-            cfg.max_epochs = 1;
-            cfg.batches_per_epoch = 2;
-            cfg.validation_batches = 1;
-            cfg.upper.layers = 1;
-            cfg.upper.hidden = 8;
-            cfg.lower.layers = 2;
-            cfg.lower.width = 8;
-            cfg.l_to_f.layers = 2;
-            cfg.l_to_f.width = 8;
+    let several = args.training_seeds > 1;
+    let seeds: Vec<u64> = (0..args.training_seeds)
+        .map(|i| args.seed.wrapping_add(i))
+        .collect();
+    let jobs = args.jobs.map_or_else(
+        || std::thread::available_parallelism().map_or(1, |n| n.get()),
+        |j| j as usize,
+    );
+    let limit = Arc::new(Semaphore::new(jobs));
+    let progress = if jobs == 1 {
+        Progress::Bars
+    } else {
+        Progress::Hidden
+    };
+    let mut set = JoinSet::new();
+    for (t, (task, _)) in TARGET_TASKS.iter().enumerate() {
+        for &seed in &seeds {
+            let mut cfg = train_config(
+                &args.preset,
+                None,
+                Some(task.to_string()),
+                Some(&PRIMITIVE_TASKS.join(",")),
+                "success",
+            )?;
+            cfg.seed = seed;
+            if args.smoke {
+                cfg.max_epochs = 1;
+                cfg.batches_per_epoch = 2;
+                cfg.validation_batches = 1;
+                cfg.upper.layers = 1;
+                cfg.upper.hidden = 8;
+                cfg.lower.layers = 2;
+                cfg.lower.width = 8;
+                cfg.l_to_f.layers = 2;
+                cfg.l_to_f.width = 8;
+            }
+            let dir = model_dir(&out, task, seed, several);
+            let (dataset, limit) = (dataset.clone(), limit.clone());
+            set.spawn(async move {
+                let _turn = limit.acquire_owned().await?;
+                println!("[2/4] training the models for {task} (training seed {seed})");
+                let report = train(cfg, dataset, dir.clone(), progress).await?;
+                anyhow::Ok(Trained {
+                    task: t,
+                    seed,
+                    dir,
+                    held_out: report.held_out,
+                })
+            });
         }
-        let dir = out.join("models").join(task);
-        let report = train(cfg, dataset.clone(), dir.clone()).await?;
-        held_out.push((task, report.held_out));
-        models.push(dir);
     }
+    let mut models = Vec::new();
+    while let Some(done) = set.join_next().await {
+        models.push(done.context("training task")??);
+    }
+    models.sort_by_key(|m| (m.task, m.seed));
     let train_s = t_train.elapsed().as_secs_f64();
 
-    // 3. Closed-loop trials.
+    // 3. Closed-loop trials, `jobs` cells at once. Every model runs the same trial seeds;
+    // `replay` uses no trained network, so it runs once per task.
     let t_eval = Instant::now();
-    let mut reports = Vec::new();
-    let mut traces = Vec::new();
-    for ((task, _), model) in TARGET_TASKS.iter().zip(&models) {
+    let mut set = JoinSet::new();
+    for m in &models {
+        let task = TARGET_TASKS[m.task].0;
         for kind in PLANNERS {
+            if kind == PlannerKind::Replay && m.seed != args.seed {
+                continue;
+            }
             let planner = kind.name();
-            println!("[3/4] evaluating {planner} on {task}: {trials} trials");
+            let tag = seed_tag(m.seed, several);
             let job = EvalJob {
                 robot: args.robot.clone(),
                 task: PathBuf::from(format!("tasks/{task}.toml")),
                 variant: Some("execution".into()),
-                model: model.clone(),
+                model: m.dir.clone(),
                 planner: kind,
                 trials,
                 seed: args.seed.wrapping_mul(1_000_003).wrapping_add(7),
                 ideal_current_loop: args.ideal_current_loop,
-                record: Some(out.join("eval").join(task).join(planner)),
+                record: Some(out.join("eval").join(task).join(&tag).join(planner)),
                 sampling: learn::planner::SamplingConfig::default(),
                 hold: host::command_ramp::Hold::Step,
+                bar: jobs == 1,
             };
-            let json = out.join("eval").join(format!("{task}-{planner}.json"));
-            let (report, trace) = eval(&job, Some(json)).await?;
-            reports.push(report);
-            traces.push((task.to_string(), planner, trace));
+            let name = if several {
+                format!("{task}-{planner}-{tag}.json")
+            } else {
+                format!("{task}-{planner}.json")
+            };
+            let json = out.join("eval").join(name);
+            let (limit, seed) = (limit.clone(), m.seed);
+            set.spawn(async move {
+                let _turn = limit.acquire_owned().await?;
+                println!(
+                    "[3/4] evaluating {planner} on {task} (training seed {seed}): {trials} trials"
+                );
+                let (report, trace) = eval(&job, Some(json)).await?;
+                anyhow::Ok(Evaluated {
+                    seed,
+                    report,
+                    trace,
+                })
+            });
         }
     }
+    let mut evaluated = Vec::new();
+    while let Some(done) = set.join_next().await {
+        evaluated.push(done.context("evaluation task")??);
+    }
+    let order = |e: &Evaluated| {
+        let task = TARGET_TASKS.iter().position(|t| t.0 == e.report.task);
+        let planner = PLANNERS.iter().position(|p| p.name() == e.report.planner);
+        (task, e.seed, planner)
+    };
+    evaluated.sort_by_key(order);
     let eval_s = t_eval.elapsed().as_secs_f64();
 
     // 4. Report.
     println!("[4/4] writing the report");
     let columns: Vec<String> = TARGET_TASKS.iter().map(|t| t.1.to_string()).collect();
+    let cells = |kind: &PlannerKind, task: &str| {
+        evaluated
+            .iter()
+            .filter(|e| e.report.planner == kind.name() && e.report.task == task)
+            .collect::<Vec<_>>()
+    };
     let table: Table = PLANNERS
         .iter()
         .map(|kind| {
-            let p = kind.name();
-            let cells = TARGET_TASKS
+            let row = TARGET_TASKS
                 .iter()
                 .map(|(task, _)| {
-                    reports
-                        .iter()
-                        .find(|r| r.planner == p && r.task == *task)
-                        .map(|r| Cell {
-                            successes: r.successes,
-                            trials: r.trials,
-                            wilson95: r.wilson95,
-                        })
+                    let runs = cells(kind, task);
+                    let successes = runs.iter().map(|e| e.report.successes).sum();
+                    let n = runs.iter().map(|e| e.report.trials).sum();
+                    (n > 0).then(|| Cell {
+                        successes,
+                        trials: n,
+                        wilson95: host::eval::wilson95(successes, n),
+                    })
                 })
                 .collect();
-            (p.to_string(), cells)
+            (kind.name().to_string(), row)
         })
         .collect();
     let md_table = markdown_table(&columns, &table);
     println!("\n{md_table}");
+    let per_seed = several.then(|| {
+        let mut t = format!("| planner | {} |\n|---|", columns.join(" | "));
+        t += &"---|".repeat(columns.len());
+        for kind in PLANNERS {
+            let _ = write!(t, "\n| {} |", kind.name());
+            for (task, _) in TARGET_TASKS {
+                let runs: Vec<String> = cells(&kind, task)
+                    .iter()
+                    .map(|e| format!("{}/{}", e.report.successes, e.report.trials))
+                    .collect();
+                let _ = write!(t, " {} |", runs.join(" · "));
+            }
+        }
+        t
+    });
     let figures = out.join("figures");
     std::fs::create_dir_all(&figures).with_context(|| format!("creating {}", figures.display()))?;
     let mut images = Vec::new();
@@ -220,12 +348,13 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         Ok(()) => images.push(("Success rates", rates)),
         Err(e) => tracing::warn!("{}: {e}", rates.display()),
     }
-    for (task, planner, trace) in &traces {
-        if *planner == "baseline" || !task.ends_with("two-object") {
+    for e in evaluated.iter().filter(|e| e.seed == args.seed) {
+        let (task, planner) = (&e.report.task, &e.report.planner);
+        if planner == "baseline" || !task.ends_with("two-object") {
             continue;
         }
         let file = figures.join(format!("proportions-{task}-{planner}.png"));
-        match plot_proportions(&file, &format!("{planner} on {task}, trial 0"), trace) {
+        match plot_proportions(&file, &format!("{planner} on {task}, trial 0"), &e.trace) {
             Ok(()) => images.push(("Proportions", file)),
             Err(e) => tracing::warn!("{}: {e}", file.display()),
         }
@@ -233,6 +362,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     let trial_dir = out
         .join("eval")
         .join("validation-two-object")
+        .join(seed_tag(args.seed, several))
         .join("sampling");
     match host::plot::plot_episode(&trial_dir, 0, &figures) {
         Ok(files) => images.extend(
@@ -242,6 +372,19 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         ),
         Err(e) => tracing::warn!("trajectory plots: {e}"),
     }
+    let held_out: Vec<(String, Vec<learn::train::HeldOutError>)> = models
+        .into_iter()
+        .map(|m| {
+            let task = TARGET_TASKS[m.task].0;
+            let label = if several {
+                format!("{task}, training seed {}", m.seed)
+            } else {
+                task.to_string()
+            };
+            (label, m.held_out)
+        })
+        .collect();
+    let reports: Vec<host::eval::EvalReport> = evaluated.into_iter().map(|e| e.report).collect();
     let total_s = started.elapsed().as_secs_f64();
     let md = report_markdown(
         &args,
@@ -249,6 +392,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         target_demos,
         rig_text,
         &md_table,
+        per_seed.as_deref(),
         &held_out,
         &reports,
         &images,
@@ -280,7 +424,8 @@ fn report_markdown(
     target_demos: usize,
     rig_text: &str,
     table: &str,
-    held_out: &[(&str, Vec<learn::train::HeldOutError>)],
+    per_seed: Option<&str>,
+    held_out: &[(String, Vec<learn::train::HeldOutError>)],
     reports: &[host::eval::EvalReport],
     images: &[(&str, PathBuf)],
     out: &Path,
@@ -291,8 +436,8 @@ fn report_markdown(
     let _ =
         writeln!(
         s,
-        "Command: `hpm demo --preset {}{} --seed {}{}` · {trials} closed-loop trials per cell in \
-         lockstep with the tasks' execution objects (different shape and stiffness from the \
+        "Command: `hpm demo --preset {}{} --seed {}{}{}` · {trials} closed-loop trials per cell \
+         and model in lockstep with the tasks' execution objects (different shape and stiffness from the \
          demonstrations) · rig: {rig_text} · demonstrations: {} per primitive task, \
          {target_demos} per validation task (scripted operator, seeded) · wall time: record \
          {:.0} s, train {:.0} s, evaluate {:.0} s, total {:.0} s.\n",
@@ -300,6 +445,11 @@ fn report_markdown(
         if args.smoke { " --smoke" } else { "" },
         args.seed,
         if args.ideal_current_loop { " --ideal-current-loop" } else { "" },
+        if args.training_seeds > 1 {
+            format!(" --training-seeds {}", args.training_seeds)
+        } else {
+            String::new()
+        },
         args.primitive_demos,
         seconds[0],
         seconds[1],
@@ -307,6 +457,17 @@ fn report_markdown(
         seconds[3]
     );
     let _ = writeln!(s, "## Success rates\n\n{table}");
+    if let Some(per_seed) = per_seed {
+        let _ = writeln!(
+            s,
+            "Each cell pools the trials of the {} models trained per task with training seeds \
+             {}–{} (the same trial seeds for every model; `replay` uses no trained network and \
+             runs once). Per training seed, in that order:\n\n{per_seed}\n",
+            args.training_seeds,
+            args.seed,
+            args.seed + args.training_seeds - 1
+        );
+    }
     let _ = writeln!(
         s,
         "## Do the networks beat \"no change\"?\n\nOpen-loop error on the held-out \
@@ -351,9 +512,15 @@ fn report_markdown(
         let n = r.results.len().max(1) as f64;
         let err: f64 = r.results.iter().map(|t| t.placement_error_m).sum::<f64>() / n;
         let plan: f64 = r.results.iter().map(|t| t.plan_mean_us).sum::<f64>() / n;
+        let model = Path::new(&r.model)
+            .file_name()
+            .map(|f| f.to_string_lossy().into_owned())
+            .filter(|f| f.starts_with("seed-"))
+            .map(|f| format!(" ({f})"))
+            .unwrap_or_default();
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {err:.3} | {plan:.0} |",
+            "| {} | {}{model} | {} | {err:.3} | {plan:.0} |",
             r.task,
             r.planner,
             outcomes.join(", ")

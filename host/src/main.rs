@@ -306,7 +306,9 @@ fn main() -> Result<()> {
                     primitive_tasks.as_deref(),
                     &outcomes,
                 )?;
-                train(cfg, dataset, out).await.map(|_| ())
+                train(cfg, dataset, out, learn::train::Progress::Bars)
+                    .await
+                    .map(|_| ())
             }
             #[cfg(feature = "rig")]
             Cmd::Eval {
@@ -336,6 +338,7 @@ fn main() -> Result<()> {
                     record,
                     sampling: sampling.config()?,
                     hold,
+                    bar: true,
                 };
                 eval(&job, out).await.map(|_| ())
             }
@@ -1054,11 +1057,12 @@ where
         .with_context(|| format!("{what} {}", file.display()))
 }
 
-/// `hpm train`: trains on a blocking thread (burn) with progress bars.
+/// `hpm train`: trains on a blocking thread (burn), with or without progress bars.
 async fn train(
     cfg: learn::train::TrainConfig,
     dataset: PathBuf,
     out: PathBuf,
+    progress: learn::train::Progress,
 ) -> Result<learn::train::TrainReport> {
     println!(
         "training preset {:?} on {} (target task {:?}) into {}",
@@ -1068,12 +1072,10 @@ async fn train(
         out.display()
     );
     let (d, o) = (dataset.clone(), out.clone());
-    let report = tokio::task::spawn_blocking(move || {
-        learn::train::train(&cfg, &d, &o, learn::train::Progress::Bars)
-    })
-    .await
-    .context("training thread")?
-    .with_context(|| format!("training on {} into {}", dataset.display(), out.display()))?;
+    let report = tokio::task::spawn_blocking(move || learn::train::train(&cfg, &d, &o, progress))
+        .await
+        .context("training thread")?
+        .with_context(|| format!("training on {} into {}", dataset.display(), out.display()))?;
     println!(
         "model {}: {} primitives, decimation {}, {} networks in {:.1} s{}",
         report.model_dir.display(),
@@ -1119,6 +1121,8 @@ struct EvalJob {
     record: Option<PathBuf>,
     sampling: learn::planner::SamplingConfig,
     hold: host::command_ramp::Hold,
+    /// Show a progress bar (off while several evaluations share the terminal).
+    bar: bool,
 }
 
 #[cfg(feature = "rig")]
@@ -1155,7 +1159,11 @@ async fn eval(
         ideal_current_loop: job.ideal_current_loop,
         record: job.record.clone(),
     };
-    let bar = ProgressBar::new(job.trials as u64);
+    let bar = if job.bar {
+        ProgressBar::new(job.trials as u64)
+    } else {
+        ProgressBar::hidden()
+    };
     bar.set_style(
         ProgressStyle::with_template("{bar:30} {pos}/{len} trials  {msg}  {elapsed_precise}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),

@@ -35,6 +35,36 @@ fn hpm(args: &[&str]) -> std::process::Output {
     out
 }
 
+/// Copies the folder tree `from` into `to`.
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let entry = entry.unwrap();
+        let target = to.join(entry.file_name());
+        if entry.file_type().unwrap().is_dir() {
+            copy_dir(&entry.path(), &target);
+        } else {
+            std::fs::copy(entry.path(), &target).unwrap();
+        }
+    }
+}
+
+/// Asserts that two eval reports hold the same trials (every field but the planner's timing).
+fn same_trials(a: &serde_json::Value, b: &serde_json::Value, what: &str) {
+    let (a, b) = (
+        a["results"].as_array().unwrap(),
+        b["results"].as_array().unwrap(),
+    );
+    assert_eq!(a.len(), b.len(), "{what}");
+    for (a, b) in a.iter().zip(b) {
+        for (field, value) in b.as_object().unwrap() {
+            if !field.starts_with("plan_") {
+                assert_eq!(&a[field], value, "{what}: {field}");
+            }
+        }
+    }
+}
+
 fn json(path: &Path) -> serde_json::Value {
     let text = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     serde_json::from_slice(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
@@ -119,17 +149,52 @@ fn demo_smoke_runs_the_whole_pipeline_and_trials_reproduce() {
         "--out",
         again.to_str().unwrap(),
     ]);
-    let again = json(&again);
-    for (a, d) in again["results"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .zip(demo["results"].as_array().unwrap())
-    {
-        for (field, value) in d.as_object().unwrap() {
-            if !field.starts_with("plan_") {
-                assert_eq!(&a[field], value, "{field}: same seed, same trial");
-            }
+    same_trials(&json(&again), &demo, "same seed, same trials");
+
+    // Two training seeds, two jobs at once, on the same recording: the first seed's models
+    // and trials are the single run's, whatever ran beside them; the report pools both.
+    let multi = dir.path().join("multi");
+    copy_dir(&out.join("dataset"), &multi.join("dataset"));
+    let multi_s = multi.to_str().unwrap();
+    hpm(&[
+        "demo",
+        "--smoke",
+        "--out",
+        multi_s,
+        "--seed",
+        "3",
+        "--training-seeds",
+        "2",
+        "--jobs",
+        "2",
+    ]);
+    for task in TASKS {
+        let weights = |dir: &Path| std::fs::read(dir.join("weights.safetensors")).unwrap();
+        let models = multi.join("models").join(task);
+        assert_eq!(
+            weights(&models.join("seed-3")),
+            weights(&out.join("models").join(task)),
+            "{task}: training seed 3 trains the same weights"
+        );
+        assert_ne!(
+            weights(&models.join("seed-4")),
+            weights(&models.join("seed-3"))
+        );
+        for planner in PLANNERS {
+            let eval = multi.join("eval");
+            let single = json(&out.join("eval").join(format!("{task}-{planner}.json")));
+            let first = json(&eval.join(format!("{task}-{planner}-seed-3.json")));
+            same_trials(&first, &single, &format!("{task} {planner}, seed 3"));
+            assert!(eval.join(format!("{task}-{planner}-seed-4.json")).exists());
         }
+    }
+    let md = std::fs::read_to_string(multi.join("report.md")).unwrap();
+    assert!(md.contains("--training-seeds 2"), "{md}");
+    for planner in PLANNERS {
+        assert!(
+            md.lines()
+                .any(|l| l.starts_with(&format!("| {planner} |")) && l.matches("/4)").count() == 2),
+            "{planner} row pooling two models' trials:\n{md}"
+        );
     }
 }
