@@ -50,14 +50,14 @@ pub struct DemoArgs {
     #[arg(long)]
     smoke: bool,
     /// Trials per planner and task (default 20; 2 with --smoke).
-    #[arg(long)]
+    #[arg(long, value_parser = host::setup::count)]
     trials: Option<usize>,
     /// Demonstrations recorded per primitive task.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = host::setup::count)]
     primitive_demos: usize,
     /// Demonstrations recorded per validation task (default 8; 1 with --smoke). With 3 the
     /// quick preset succeeded in no cell (session-4 note), with 8 in some.
-    #[arg(long)]
+    #[arg(long, value_parser = host::setup::count)]
     target_demos: Option<usize>,
     /// Seed of everything (recording, training, trials).
     #[arg(long, default_value_t = 1)]
@@ -113,7 +113,12 @@ fn seed_tag(seed: u64, several: bool) -> String {
 /// Where the model of `task` trained with `seed` goes: `models/<task>`, or
 /// `models/<task>/seed-<seed>` when several training seeds run.
 fn model_dir(out: &Path, task: &str, seed: u64, several: bool) -> PathBuf {
-    out.join("models").join(task).join(seed_tag(seed, several))
+    let dir = out.join("models").join(task);
+    if several {
+        dir.join(seed_tag(seed, several))
+    } else {
+        dir
+    }
 }
 
 /// Runs the whole experiment (see the module docs).

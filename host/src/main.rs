@@ -80,7 +80,7 @@ enum Cmd {
     /// Print the link protocol's identity and frame budget.
     Protocol {
         /// Joints per board to size frames for.
-        #[arg(long, default_value_t = 7)]
+        #[arg(long, default_value_t = 7, value_parser = host::setup::count)]
         joints: usize,
         /// Servo / stream rate, Hz.
         #[arg(long, default_value_t = 1000.0, value_parser = host::setup::positive_number)]
@@ -114,7 +114,7 @@ enum Cmd {
         #[arg(long)]
         task: PathBuf,
         /// Episodes to record.
-        #[arg(long, default_value_t = 1)]
+        #[arg(long, default_value_t = 1, value_parser = host::setup::count)]
         episodes: usize,
         /// Dataset folder.
         #[arg(long, default_value = "datasets/demos")]
@@ -183,7 +183,7 @@ enum Cmd {
         #[arg(long, default_value = "sampling", value_parser = host::setup::planner_parser())]
         planner: learn::model::PlannerKind,
         /// Trials.
-        #[arg(long, default_value_t = 20)]
+        #[arg(long, default_value_t = 20, value_parser = host::setup::count)]
         trials: usize,
         /// Seed of trial 0 (trial i uses seed + i).
         #[arg(long, default_value_t = 1)]

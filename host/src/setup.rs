@@ -160,6 +160,15 @@ pub fn positive_number(text: &str) -> Result<f64, String> {
     }
 }
 
+/// Parses a count flag (episodes, trials, demonstrations, joints): a whole number of at
+/// least 1, so a run that would do nothing, or divide by nothing, is refused up front.
+pub fn count(text: &str) -> Result<usize, String> {
+    match text.trim().parse::<usize>() {
+        Ok(n) if n >= 1 => Ok(n),
+        _ => Err(format!("{text:?}: must be a whole number of at least 1")),
+    }
+}
+
 /// Parses a duration flag in seconds: a finite number above zero, at most a year
 /// (`Duration::from_secs_f64` panics on a negative or NaN value), so a bad value is refused
 /// before anything connects or moves.

@@ -1,5 +1,6 @@
 //! Flags are checked before anything connects or moves: a negative, zero, NaN, infinite or
-//! non-numeric duration, window or rate, and a planner or preset that does not exist, are
+//! non-numeric duration, window or rate, a count (episodes, trials, demonstrations, seeds,
+//! jobs, joints) below 1, and a planner or preset that does not exist, are
 //! refused by `hpm` with an error naming the flag and the value, exit status 2 (usage), and
 //! no panic; `--help` lists the planners and presets.
 
@@ -15,7 +16,7 @@ fn hpm(args: &[&str]) -> Output {
 
 #[test]
 fn bad_numbers_and_names_are_refused_naming_the_flag() {
-    let cases: [(&[&str], &str, &str); 10] = [
+    let cases: [(&[&str], &str, &str); 18] = [
         (&["status", "--window=-1"], "--window", "-1"),
         (&["status", "--window", "NaN"], "--window", "NaN"),
         (&["teleop", "--duration=-5"], "--duration", "-5"),
@@ -48,6 +49,32 @@ fn bad_numbers_and_names_are_refused_naming_the_flag() {
             "--preset",
             "huge",
         ),
+        (
+            &[
+                "record",
+                "--task",
+                "tasks/pick-place-right-to-left.toml",
+                "--episodes",
+                "0",
+            ],
+            "--episodes",
+            "0",
+        ),
+        (
+            &["eval", "--task", "none", "--model", "none", "--trials", "0"],
+            "--trials",
+            "0",
+        ),
+        (&["demo", "--trials=-3"], "--trials", "-3"),
+        (&["demo", "--target-demos", "0"], "--target-demos", "0"),
+        (
+            &["demo", "--primitive-demos", "1.5"],
+            "--primitive-demos",
+            "1.5",
+        ),
+        (&["demo", "--training-seeds", "0"], "--training-seeds", "0"),
+        (&["demo", "--jobs", "0"], "--jobs", "0"),
+        (&["protocol", "--joints", "0"], "--joints", "0"),
     ];
     for (args, flag, value) in cases {
         let out = hpm(args);
