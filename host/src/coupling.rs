@@ -70,6 +70,11 @@ pub struct Coupling {
 }
 
 impl Coupling {
+    /// The servo period the coupling runs at, s.
+    pub fn dt(&self) -> f32 {
+        self.options.dt
+    }
+
     /// The relay for two arms of `robot`: its joint layout, its gravity model, its servo
     /// period, default gains.
     pub fn for_robot(robot: &robot::Robot) -> Coupling {

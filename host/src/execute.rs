@@ -149,7 +149,7 @@ impl Executor {
         let j = self.leader.theta.len();
         self.ramp = match hold {
             Hold::Step => None,
-            Hold::Ramp => Some(CommandRamp::new(j, self.decimation)),
+            Hold::Ramp => Some(CommandRamp::new(j, self.decimation, self.coupling.dt())),
         };
     }
 
