@@ -5,7 +5,10 @@
 //! in the paper's form with Wilson 95 % intervals, trajectory, proportion and success-rate
 //! PNGs, every JSON report).
 
-use super::{eval, record, train, train_config, EvalJob, RigArgs};
+use crate::eval::{eval, EvalJob};
+use crate::record::record;
+use crate::train::{train, train_config};
+use crate::RigArgs;
 use anyhow::{Context, Result};
 use clap::Args;
 use host::report::{markdown_table, plot_proportions, plot_rates, Cell, Table};

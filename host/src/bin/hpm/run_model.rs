@@ -7,7 +7,9 @@
 //! its own thread ([`host::planner_thread::PlannerThread`]); on the lockstep rig (the
 //! default) it runs in the host cycle, so a run is reproducible from its seed.
 
-use crate::{ctrl_c_flag, locate, print_run_end, print_timing, RigArgs, Setup};
+use crate::teleop::{print_run_end, print_timing};
+use crate::wiring::{ctrl_c_flag, locate, Setup};
+use crate::RigArgs;
 use anyhow::{Context, Result};
 use clap::Args;
 use host::bilateral::EngageOptions;
@@ -76,7 +78,7 @@ impl SamplingArgs {
     pub fn config(&self) -> Result<SamplingConfig> {
         let mut cfg = SamplingConfig::default();
         if let Some(file) = &self.sampling_config {
-            cfg = crate::overlay_toml(cfg, file, "sampling config")?;
+            cfg = crate::train::overlay_toml(cfg, file, "sampling config")?;
             cfg.validate()
                 .with_context(|| format!("sampling config {}", file.display()))?;
         }

@@ -1,0 +1,112 @@
+//! `hpm eval`: closed-loop trials of a model on the emulated rig, with a JSON report.
+
+use crate::wiring::locate;
+use anyhow::{Context, Result};
+use host::state::ArmLayout;
+use indicatif::{ProgressBar, ProgressStyle};
+use robot::Robot;
+use std::path::PathBuf;
+
+/// What `hpm eval` runs.
+#[cfg(feature = "rig")]
+pub(crate) struct EvalJob {
+    pub(crate) robot: PathBuf,
+    pub(crate) task: PathBuf,
+    pub(crate) variant: Option<String>,
+    pub(crate) model: PathBuf,
+    pub(crate) planner: learn::model::PlannerKind,
+    pub(crate) trials: usize,
+    pub(crate) seed: u64,
+    pub(crate) ideal_current_loop: bool,
+    pub(crate) record: Option<PathBuf>,
+    pub(crate) sampling: learn::planner::SamplingConfig,
+    pub(crate) hold: host::command_ramp::Hold,
+    /// Show a progress bar (off while several evaluations share the terminal).
+    pub(crate) bar: bool,
+}
+
+#[cfg(feature = "rig")]
+/// `hpm eval`: trials with a progress bar; writes the JSON report and returns it with the
+/// first trial's proportions.
+pub(crate) async fn eval(
+    job: &EvalJob,
+    out: Option<PathBuf>,
+) -> Result<(host::eval::EvalReport, host::eval::ProportionTrace)> {
+    let robot_path = locate(&job.robot);
+    let robot = Robot::load(&robot_path)
+        .with_context(|| format!("loading robot file {}", robot_path.display()))?;
+    let task_path = locate(&job.task);
+    let task = hil_mock::task::Task::load(&task_path)
+        .with_context(|| format!("reading task file {}", task_path.display()))?;
+    let planner = job.planner;
+    let model = learn::model::Model::load(
+        &job.model,
+        &learn::model::Expectation {
+            robot: Some(robot.name.clone()),
+            joints: Some(ArmLayout::of(&robot).joints()),
+        },
+    )
+    .with_context(|| format!("loading model {}", job.model.display()))?;
+    let config = host::eval::EvalConfig {
+        robot,
+        task,
+        variant: job.variant.clone(),
+        planner,
+        sampling: job.sampling.clone(),
+        hold: job.hold,
+        trials: job.trials,
+        seed: job.seed,
+        ideal_current_loop: job.ideal_current_loop,
+        record: job.record.clone(),
+    };
+    let bar = if job.bar {
+        ProgressBar::new(job.trials as u64)
+    } else {
+        ProgressBar::hidden()
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} trials  {msg}  {elapsed_precise}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar.set_message(format!("{} / {}", config.task.name, planner.name()));
+    let mut wins = 0;
+    let (report, trace) = host::eval::evaluate(&config, &model, |r| {
+        wins += usize::from(r.success);
+        bar.set_message(format!(
+            "{} / {}: {wins} successes; last {}",
+            config.task.name,
+            planner.name(),
+            r.outcome
+        ));
+        bar.inc(1);
+    })
+    .await
+    .with_context(|| {
+        format!(
+            "evaluating {} on {}",
+            job.model.display(),
+            task_path.display()
+        )
+    })?;
+    bar.finish_and_clear();
+    let out = out.unwrap_or_else(|| {
+        job.model
+            .join(format!("eval-{}-{}.json", report.task, report.planner))
+    });
+    let json = serde_json::to_vec_pretty(&report).context("eval report as JSON")?;
+    learn::model::store::write_atomic(&out, &json)
+        .with_context(|| format!("writing eval report {}", out.display()))?;
+    println!(
+        "{} / {} ({}): {}/{} successes ({:.0} %, Wilson 95 % {:.0}–{:.0} %); report {}",
+        report.task,
+        report.planner,
+        report.variant.as_deref().unwrap_or("demonstration objects"),
+        report.successes,
+        report.trials,
+        100.0 * report.rate,
+        100.0 * report.wilson95.0,
+        100.0 * report.wilson95.1,
+        out.display()
+    );
+    Ok((report, trace))
+}

@@ -1,0 +1,377 @@
+//! `hpm`: the HPM host command line.
+//!
+//! Every command runs against the in-process emulated rig by default (boards on port `rig`
+//! in the robot file); `--leader-ports` / `--follower-ports` (or ports in the file) select
+//! real boards, rig ptys (`hil-mock` prints them) or `tcp:HOST:PORT` (QEMU).
+
+use anyhow::{Context, Result};
+use clap::{Args, Parser, Subcommand};
+use host::setup::DEFAULT_BAUD;
+use host::wire;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+#[cfg(feature = "rig")]
+mod demo;
+#[cfg(feature = "rig")]
+mod eval;
+mod record;
+mod run_model;
+mod status;
+mod teleop;
+mod train;
+mod wiring;
+
+#[cfg(feature = "rig")]
+use eval::{eval, EvalJob};
+use record::record_live;
+use status::{bench, status};
+use teleop::teleop;
+use train::{train, train_config};
+
+/// HPM: bilateral teleoperation, demonstration learning and hierarchical proportion models.
+#[derive(Parser)]
+#[command(version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+/// Where the boards are.
+#[derive(Args, Clone, Debug)]
+struct RigArgs {
+    /// Robot description file (joints, boards, ports, gains, limits, motors).
+    #[arg(long, default_value = "robots/crane-x7.toml")]
+    robot: PathBuf,
+    /// Leader ports, one per board in board-id order (comma-separated): serial devices,
+    /// ptys, `tcp:HOST:PORT`, or `rig`. Default: the robot file's ports.
+    #[arg(long)]
+    leader_ports: Option<String>,
+    /// Follower ports, as `--leader-ports`.
+    #[arg(long)]
+    follower_ports: Option<String>,
+    /// Serial baud rate, bit/s.
+    #[arg(long, default_value_t = DEFAULT_BAUD)]
+    baud: u32,
+    /// In-process rig: seed of everything random.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// In-process rig: run in real time instead of lockstep virtual time.
+    #[arg(long)]
+    realtime: bool,
+    /// In-process rig: skip the 20 kHz FOC emulation (much faster; the current loop is
+    /// then not what runs).
+    #[arg(long)]
+    ideal_current_loop: bool,
+    /// In-process rig: reach its boards through ptys (serial devices, as the `hil-mock`
+    /// binary offers them) instead of in-process streams.
+    #[arg(long)]
+    ptys: bool,
+    /// In-process rig: link faults, e.g. `corrupt=1e-5,drop=0.001,reset=follower:3@2s`.
+    #[arg(long)]
+    faults: Option<String>,
+    /// The boards behind `--leader-ports`/`--follower-ports` are a lockstep rig (`hil-mock
+    /// --lockstep`): judge them in its virtual time — a silent board is a rig waiting for
+    /// us, a closed port is a rig gone — instead of by wall-clock silence.
+    #[arg(long)]
+    lockstep: bool,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Print the link protocol's identity and frame budget.
+    Protocol {
+        /// Joints per board to size frames for.
+        #[arg(long, default_value_t = 7, value_parser = host::setup::count)]
+        joints: usize,
+        /// Servo / stream rate, Hz.
+        #[arg(long, default_value_t = 1000.0, value_parser = host::setup::positive_number)]
+        rate_hz: f64,
+        /// UART baud rate, bit/s.
+        #[arg(long, default_value_t = 3_000_000.0, value_parser = host::setup::positive_number)]
+        baud: f64,
+    },
+    /// Bilateral teleoperation: leader ⇄ follower every servo tick, until Ctrl-C (or
+    /// --duration). On the rig the scripted operator of --task moves the leader.
+    Teleop {
+        #[command(flatten)]
+        rig: RigArgs,
+        /// Task file (on the rig: what the scripted operator does).
+        #[arg(long, default_value = "tasks/pick-place-right-to-left.toml")]
+        task: PathBuf,
+        /// Stop after this many seconds of coupled teleoperation (rig default: the task's
+        /// duration; hardware default: until Ctrl-C).
+        #[arg(long, value_parser = host::setup::positive_seconds)]
+        duration: Option<f64>,
+        /// Live view in Foxglove (build feature `foxglove`): serve the Foxglove WebSocket
+        /// on ADDR (default 127.0.0.1:8765, this machine only).
+        #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
+        live: Option<SocketAddr>,
+    },
+    /// Record demonstrations into a LeRobotDataset v3 folder (appends if it exists).
+    Record {
+        #[command(flatten)]
+        rig: RigArgs,
+        /// Task file: its name is the episode's task, its duration the episode length.
+        #[arg(long)]
+        task: PathBuf,
+        /// Episodes to record.
+        #[arg(long, default_value_t = 1, value_parser = host::setup::count)]
+        episodes: usize,
+        /// Dataset folder.
+        #[arg(long, default_value = "datasets/demos")]
+        out: PathBuf,
+        /// Episode length, s (default: the task's duration).
+        #[arg(long, value_parser = host::setup::positive_seconds)]
+        duration: Option<f64>,
+        /// Live view in Foxglove (build feature `foxglove`): serve the Foxglove WebSocket
+        /// on ADDR (default 127.0.0.1:8765, this machine only).
+        #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
+        live: Option<SocketAddr>,
+    },
+    /// PNG plots of one episode: leader vs follower θ and τ per joint.
+    Plot {
+        /// Episode index.
+        episode: usize,
+        /// Dataset folder.
+        #[arg(long, default_value = "datasets/demos")]
+        dataset: PathBuf,
+        /// Output folder (default: <dataset>/plots).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Train the motion primitives and the hierarchical models from a recorded dataset.
+    Train {
+        /// Dataset folder (LeRobotDataset v3, as `hpm record` writes it).
+        #[arg(long, default_value = "datasets/demos")]
+        dataset: PathBuf,
+        /// Model folder to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Sizes and hyperparameters: `quick` (small, minutes) or `paper` (the paper's sizes).
+        #[arg(long, default_value = "quick", value_parser = host::setup::preset_parser())]
+        preset: String,
+        /// TOML file overriding any field of the preset (see `learn::train::TrainConfig`).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Target task (task name as recorded): its episodes train the upper layers and the
+        /// baseline; default: every episode serves every role.
+        #[arg(long)]
+        target_task: Option<String>,
+        /// Primitive tasks, comma-separated (default: every task but the target).
+        #[arg(long)]
+        primitive_tasks: Option<String>,
+        /// Train only on episodes with one of these outcomes, comma-separated ("" = all).
+        #[arg(long, default_value = "success")]
+        outcomes: String,
+    },
+    /// Closed-loop trials of a trained model on the emulated rig (lockstep), with the task's
+    /// execution objects; prints the success rate and writes a JSON report.
+    #[cfg(feature = "rig")]
+    Eval {
+        /// Robot description file.
+        #[arg(long, default_value = "robots/crane-x7.toml")]
+        robot: PathBuf,
+        /// Task file.
+        #[arg(long)]
+        task: PathBuf,
+        /// Task variant (execution objects); `none` keeps the demonstration objects.
+        #[arg(long, default_value = "execution")]
+        variant: String,
+        /// Model folder (`hpm train --out`).
+        #[arg(long)]
+        model: PathBuf,
+        /// Planner (`replay`: no model, the recorded leader replayed).
+        #[arg(long, default_value = "sampling", value_parser = host::setup::planner_parser())]
+        planner: learn::model::PlannerKind,
+        /// Trials.
+        #[arg(long, default_value_t = 20, value_parser = host::setup::count)]
+        trials: usize,
+        /// Seed of trial 0 (trial i uses seed + i).
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Skip the 20 kHz FOC emulation (faster; the current loop is then not what runs).
+        #[arg(long)]
+        ideal_current_loop: bool,
+        /// JSON report path (default: <model>/eval-<task>-<planner>.json).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Also record every trial into this dataset folder (plot them with `hpm plot`).
+        #[arg(long)]
+        record: Option<PathBuf>,
+        #[command(flatten)]
+        sampling: run_model::SamplingArgs,
+        /// How the virtual leader moves between model updates: `step` (the prediction at
+        /// once) or `ramp` (reached over the model period).
+        #[arg(long, default_value = "step")]
+        hold: host::command_ramp::Hold,
+    },
+    /// The paper's experiment end to end on the emulated rig: record the demonstrations,
+    /// train every model, evaluate the four planners on the two validation tasks, report.
+    #[cfg(feature = "rig")]
+    Demo(demo::DemoArgs),
+    /// A trained model drives the follower: the planner's predicted leader state streamed
+    /// to the follower boards as their bilateral reference, until the task's duration (rig)
+    /// or Ctrl-C.
+    Run(run_model::RunArgs),
+    /// Each board's mode, faults, limit flags, link statistics and loop timing.
+    Status {
+        #[command(flatten)]
+        rig: RigArgs,
+        /// Task file (rig only).
+        #[arg(long, default_value = "tasks/pick-place-right-to-left.toml")]
+        task: PathBuf,
+        /// Measurement window, s.
+        #[arg(long, default_value_t = 1.0, value_parser = host::setup::positive_seconds)]
+        window: f64,
+    },
+    /// Host loop timing: lateness of command ticks and round-trip latency from echoed
+    /// sequence numbers, over a coupled teleoperation run.
+    BenchLink {
+        #[command(flatten)]
+        rig: RigArgs,
+        /// Task file (rig only).
+        #[arg(long, default_value = "tasks/pick-place-right-to-left.toml")]
+        task: PathBuf,
+        /// Seconds of coupled operation measured.
+        #[arg(long, default_value_t = 5.0, value_parser = host::setup::positive_seconds)]
+        seconds: f64,
+    },
+}
+
+fn main() -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    if let Cmd::Protocol {
+        joints,
+        rate_hz,
+        baud,
+    } = cli.command
+    {
+        return protocol_info(joints, rate_hz, baud);
+    }
+    if let Cmd::Plot {
+        episode,
+        dataset,
+        out,
+    } = &cli.command
+    {
+        let out = out.clone().unwrap_or_else(|| dataset.join("plots"));
+        let files = host::plot::plot_episode(dataset, *episode, &out)
+            .with_context(|| format!("plotting episode {episode} of {}", dataset.display()))?;
+        for f in files {
+            println!("{}", f.display());
+        }
+        return Ok(());
+    }
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("starting the async runtime")?;
+    runtime.block_on(async move {
+        match cli.command {
+            Cmd::Teleop {
+                rig,
+                task,
+                duration,
+                live,
+            } => teleop(rig, task, duration, live).await,
+            Cmd::Record {
+                rig,
+                task,
+                episodes,
+                out,
+                duration,
+                live,
+            } => record_live(rig, task, episodes, out, duration, live).await,
+            Cmd::Status { rig, task, window } => status(rig, task, window).await,
+            Cmd::Train {
+                dataset,
+                out,
+                preset,
+                config,
+                target_task,
+                primitive_tasks,
+                outcomes,
+            } => {
+                let cfg = train_config(
+                    &preset,
+                    config.as_deref(),
+                    target_task,
+                    primitive_tasks.as_deref(),
+                    &outcomes,
+                )?;
+                train(cfg, dataset, out, learn::train::Progress::Bars)
+                    .await
+                    .map(|_| ())
+            }
+            #[cfg(feature = "rig")]
+            Cmd::Eval {
+                robot,
+                task,
+                variant,
+                model,
+                planner,
+                trials,
+                seed,
+                ideal_current_loop,
+                out,
+                record,
+                sampling,
+                hold,
+            } => {
+                let variant = (variant != "none").then_some(variant);
+                let job = EvalJob {
+                    robot,
+                    task,
+                    variant,
+                    model,
+                    planner,
+                    trials,
+                    seed,
+                    ideal_current_loop,
+                    record,
+                    sampling: sampling.config()?,
+                    hold,
+                    bar: true,
+                };
+                eval(&job, out).await.map(|_| ())
+            }
+            #[cfg(feature = "rig")]
+            Cmd::Demo(args) => demo::run(args).await,
+            Cmd::BenchLink { rig, task, seconds } => bench(rig, task, seconds).await,
+            Cmd::Run(args) => run_model::run(args).await,
+            Cmd::Protocol { .. } | Cmd::Plot { .. } => Ok(()),
+        }
+    })
+}
+
+fn protocol_info(joints: usize, rate_hz: f64, baud: f64) -> Result<()> {
+    println!("protocol version {}", protocol::PROTOCOL_VERSION);
+    println!("schema hash      {:#018x}", protocol::SCHEMA_HASH);
+    let period = 1.0 / rate_hz;
+    for (name, len) in [
+        (
+            "command",
+            wire::frame_len(&wire::sample_command(joints)).map_err(|e| anyhow::anyhow!("{e:?}"))?,
+        ),
+        (
+            "telemetry",
+            wire::frame_len(&wire::sample_telemetry(joints))
+                .map_err(|e| anyhow::anyhow!("{e:?}"))?,
+        ),
+    ] {
+        println!(
+            "{name:<10} {len:>4} B per frame, {:>5.1} % of {baud} baud at {rate_hz} Hz",
+            100.0 * wire::line_use(len, period, baud)
+        );
+    }
+    Ok(())
+}

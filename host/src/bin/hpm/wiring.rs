@@ -1,0 +1,320 @@
+//! How a command reaches its boards: the robot file, the links, the in-process rig and the
+//! live view ([`Setup`]), paths relative to the workspace, and Ctrl-C.
+
+use crate::RigArgs;
+#[cfg(not(feature = "foxglove"))]
+use anyhow::bail;
+use anyhow::{Context, Result};
+use host::bilateral::{Bilateral, EngageOptions};
+use host::coupling::Coupling;
+use host::link::{ArmSide, Connector};
+use host::pair::{LinkOptions, PairLinks};
+use host::setup::{board_ports, connectors, parse_port_list};
+use host::state::ArmLayout;
+use robot::Robot;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+use tracing::{info, warn};
+
+/// A path as given, or else relative to the workspace this binary was built from.
+pub(crate) fn locate(path: &Path) -> PathBuf {
+    if path.exists() || path.is_absolute() {
+        return path.to_path_buf();
+    }
+    let fallback = Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(path);
+    if fallback.exists() {
+        fallback
+    } else {
+        path.to_path_buf()
+    }
+}
+
+/// The robot, its links (spawned), and the rig if some board is on it.
+pub(crate) struct Setup {
+    pub(crate) robot: Robot,
+    pub(crate) links: PairLinks,
+    #[cfg(feature = "rig")]
+    pub(crate) rig: Option<host::rig::InProcessRig>,
+}
+
+impl Setup {
+    pub(crate) async fn open(args: &RigArgs, task: &Path, seed: u64) -> Result<Setup> {
+        Setup::open_scene(args, task, seed, None, false).await
+    }
+
+    /// As [`Setup::open`], for a session that only observes (`hpm status`): boards found
+    /// latched or energised are left as found ([`LinkOptions::leave_as_found`]).
+    pub(crate) async fn open_observer(args: &RigArgs, task: &Path, seed: u64) -> Result<Setup> {
+        Setup::open_scene(args, task, seed, None, true).await
+    }
+
+    /// As [`Setup::open`], for autonomous execution: an in-process rig runs with no
+    /// operator (the leader parked) and the task's objects of `variant` (None: the
+    /// demonstration objects).
+    pub(crate) async fn open_autonomous(
+        args: &RigArgs,
+        task: &Path,
+        seed: u64,
+        variant: Option<&str>,
+    ) -> Result<Setup> {
+        Setup::open_scene(args, task, seed, Some(variant), false).await
+    }
+
+    pub(crate) async fn open_scene(
+        args: &RigArgs,
+        task: &Path,
+        seed: u64,
+        autonomous: Option<Option<&str>>,
+        observe_only: bool,
+    ) -> Result<Setup> {
+        let robot_path = locate(&args.robot);
+        let robot = Robot::load(&robot_path)
+            .with_context(|| format!("loading robot file {}", robot_path.display()))?;
+        let leader = args.leader_ports.as_deref().map(parse_port_list);
+        let follower = args.follower_ports.as_deref().map(parse_port_list);
+        let ports = board_ports(
+            &robot,
+            &[ArmSide::Leader, ArmSide::Follower],
+            leader.as_deref(),
+            follower.as_deref(),
+        )?;
+        let needs_rig = ports.iter().any(|p| p.is_rig());
+        #[cfg(feature = "rig")]
+        let mut rig = if needs_rig {
+            let task = locate(task);
+            let mut options = host::rig::RigOptions {
+                seed,
+                clock: if args.realtime {
+                    host::rig::Clock::RealTime
+                } else {
+                    host::rig::Clock::Lockstep
+                },
+                ideal_current_loop: args.ideal_current_loop,
+                ..Default::default()
+            };
+            if let Some(f) = &args.faults {
+                options.link_faults =
+                    host::rig::LinkFaults::from_arg(f).with_context(|| format!("--faults {f}"))?;
+            }
+            let context = || {
+                format!(
+                    "starting the in-process rig ({} / {})",
+                    robot_path.display(),
+                    task.display()
+                )
+            };
+            let rig = match autonomous {
+                None => {
+                    info!("in-process rig: {}", options.describe());
+                    host::rig::InProcessRig::spawn(&robot_path, &task, options)
+                }
+                Some(variant) => {
+                    options.operator = false;
+                    info!("in-process rig, no operator: {}", options.describe());
+                    let mut scene = hil_mock::task::Task::load(&task)
+                        .with_context(|| format!("reading task file {}", task.display()))?;
+                    if let Some(v) = variant {
+                        scene = scene
+                            .with_variant(v)
+                            .with_context(|| format!("task {}: variant {v}", task.display()))?;
+                    }
+                    host::rig::InProcessRig::spawn_task(robot.clone(), scene, options)
+                }
+            };
+            Some(rig.with_context(context)?)
+        } else {
+            None
+        };
+        #[cfg(not(feature = "rig"))]
+        let _ = (task, seed, needs_rig, autonomous);
+        let conns = connectors(
+            ports,
+            args.baud,
+            |arm, board| -> Result<Connector, String> {
+                #[cfg(feature = "rig")]
+                {
+                    match rig.as_mut() {
+                        Some(r) => r.take(arm, board),
+                        None => Err("no rig started".into()),
+                    }
+                }
+                #[cfg(not(feature = "rig"))]
+                {
+                    let _ = (arm, board);
+                    Err("this hpm was built without the `rig` feature".into())
+                }
+            },
+        )?;
+        // Lockstep: the rig waits for us, so a verdict by wall-clock silence (a loaded or
+        // stalled host) would change the trajectory or call a waiting rig lost.
+        let mut options = if (needs_rig && !args.realtime) || args.lockstep {
+            LinkOptions::lockstep(robot.boards.servo_hz)
+        } else {
+            LinkOptions::for_rate(robot.boards.servo_hz)
+        };
+        options.leave_as_found = observe_only;
+        let links = PairLinks::spawn(ArmLayout::of(&robot), conns, options);
+        Ok(Setup {
+            robot,
+            links,
+            #[cfg(feature = "rig")]
+            rig,
+        })
+    }
+
+    /// The robot, the links and the rig (if any), apart.
+    pub(crate) fn split(self) -> (Robot, PairLinks, RigSlot) {
+        #[cfg(feature = "rig")]
+        let slot = RigSlot(self.rig);
+        #[cfg(not(feature = "rig"))]
+        let slot = RigSlot;
+        (self.robot, self.links, slot)
+    }
+
+    pub(crate) fn bilateral(self) -> (Robot, Bilateral, RigSlot) {
+        let coupling = Coupling::for_robot(&self.robot);
+        let (robot, links, slot) = self.split();
+        (robot, Bilateral::new(links, coupling), slot)
+    }
+}
+
+#[cfg(feature = "rig")]
+pub(crate) struct RigSlot(Option<host::rig::InProcessRig>);
+#[cfg(not(feature = "rig"))]
+pub(crate) struct RigSlot;
+
+impl RigSlot {
+    pub(crate) fn present(&self) -> bool {
+        #[cfg(feature = "rig")]
+        return self.0.is_some();
+        #[cfg(not(feature = "rig"))]
+        false
+    }
+    pub(crate) fn outcome(&self) -> Option<String> {
+        #[cfg(feature = "rig")]
+        return self.0.as_ref().map(|r| r.outcome_label());
+        #[cfg(not(feature = "rig"))]
+        None
+    }
+}
+
+/// The Foxglove live view if `--live` was given (feature `foxglove`); without the feature
+/// `--live` is refused.
+#[cfg(feature = "foxglove")]
+pub(crate) struct LiveSlot(Option<host::live::LiveView>);
+#[cfg(not(feature = "foxglove"))]
+pub(crate) struct LiveSlot;
+
+impl LiveSlot {
+    pub(crate) async fn start(addr: Option<SocketAddr>, robot: &Robot) -> Result<LiveSlot> {
+        #[cfg(feature = "foxglove")]
+        {
+            let Some(addr) = addr else {
+                return Ok(LiveSlot(None));
+            };
+            let options = host::live::LiveOptions {
+                addr,
+                ..Default::default()
+            };
+            let view = host::live::LiveView::start(options, ArmLayout::of(robot).names)
+                .await
+                .with_context(|| format!("--live {addr}"))?;
+            println!(
+                "live view: ws://{} (Foxglove: Open connection → Foxglove WebSocket)",
+                view.local_addr()
+            );
+            Ok(LiveSlot(Some(view)))
+        }
+        #[cfg(not(feature = "foxglove"))]
+        {
+            let _ = robot;
+            if let Some(addr) = addr {
+                bail!("--live {addr}: this hpm was built without the `foxglove` feature");
+            }
+            Ok(LiveSlot)
+        }
+    }
+
+    /// The safe start ([`Bilateral::engage`]), every cycle of it offered to the view.
+    pub(crate) async fn engage(
+        &mut self,
+        pair: &mut Bilateral,
+        period_s: f64,
+    ) -> Result<Duration, host::error::HostError> {
+        let options = EngageOptions::default();
+        #[cfg(feature = "foxglove")]
+        if let Some(v) = &mut self.0 {
+            return pair
+                .engage_observed(options, v.engage_hook(0.0, period_s))
+                .await;
+        }
+        let _ = period_s;
+        pair.engage(options).await
+    }
+
+    /// After a cycle: offers the pair's tick (rate-limited, never waits).
+    pub(crate) fn pair(&mut self, pair: &Bilateral, time_s: f64) {
+        #[cfg(feature = "foxglove")]
+        if let Some(v) = &mut self.0 {
+            v.publish_pair(pair, time_s);
+        }
+        #[cfg(not(feature = "foxglove"))]
+        let _ = (pair, time_s);
+    }
+
+    /// After a recorded tick: offers it (rate-limited, never waits).
+    pub(crate) fn tick(&mut self, tick: &dataset::Tick<'_>) {
+        #[cfg(feature = "foxglove")]
+        if let Some(v) = &mut self.0 {
+            v.publish_tick(tick);
+        }
+        #[cfg(not(feature = "foxglove"))]
+        let _ = tick;
+    }
+
+    /// Boards and coupling now (between runs, when no tick is offered).
+    pub(crate) fn status(&self, pair: &Bilateral, time_s: f64) {
+        #[cfg(feature = "foxglove")]
+        if let Some(v) = &self.0 {
+            v.send_status(pair, time_s);
+        }
+        #[cfg(not(feature = "foxglove"))]
+        let _ = (pair, time_s);
+    }
+
+    /// Stops the view (if any) and prints its counters.
+    pub(crate) async fn close(&mut self) {
+        #[cfg(feature = "foxglove")]
+        if let Some(v) = self.0.take() {
+            let c = v.close().await;
+            println!(
+                "live view: {} ticks offered, {} frames queued, {} dropped, {} published",
+                c.offered, c.queued, c.dropped, c.published
+            );
+        }
+    }
+}
+
+pub(crate) fn ctrl_c_flag() -> Arc<AtomicBool> {
+    let flag = Arc::new(AtomicBool::new(false));
+    let f = flag.clone();
+    tokio::spawn(async move {
+        if tokio::signal::ctrl_c().await.is_ok() {
+            warn!("Ctrl-C: stopping both arms");
+            f.store(true, Ordering::SeqCst);
+        }
+    });
+    flag
+}
+
+impl RigSlot {
+    pub(crate) fn none() -> RigSlot {
+        #[cfg(feature = "rig")]
+        return RigSlot(None);
+        #[cfg(not(feature = "rig"))]
+        RigSlot
+    }
+}
