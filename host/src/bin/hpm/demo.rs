@@ -544,11 +544,16 @@ fn report_markdown(
             rel.display()
         );
     }
+    let (trials_dir, models_dir) = if args.training_seeds > 1 {
+        ("<task>/seed-<S>/<planner>", "models/<task>/seed-<S>/")
+    } else {
+        ("<task>/<planner>", "models/")
+    };
     let _ = writeln!(
         s,
-        "Every trial is recorded under `eval/<task>/<planner>/` (LeRobotDataset v3: the virtual \
+        "Every trial is recorded under `eval/{trials_dir}/` (LeRobotDataset v3: the virtual \
          leader the planner predicted, the follower, the follower's commands; `hpm plot N \
-         --dataset …`), each cell's JSON report under `eval/`, the models under `models/`."
+         --dataset …`), each cell's JSON report under `eval/`, the models under `{models_dir}`."
     );
     s
 }
