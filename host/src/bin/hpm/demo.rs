@@ -94,6 +94,12 @@ struct Trained {
     held_out: Vec<learn::train::HeldOutError>,
 }
 
+/// What a demo job finished.
+enum Done {
+    Trained(Trained),
+    Evaluated(Box<Evaluated>),
+}
+
 /// One evaluated cell of one model.
 struct Evaluated {
     /// The model's training seed.
@@ -184,7 +190,10 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     }
     let record_s = t_record.elapsed().as_secs_f64();
 
-    // 2. Models: one per validation task and training seed, `jobs` trainings at once.
+    // 2–3. Models, one per validation task and training seed, and their closed-loop trials:
+    // `jobs` at a time, a model's cells queued as soon as it is trained (behind the
+    // trainings still waiting). Every model runs the same trial seeds; `replay` uses no
+    // trained network, so it runs once per task.
     let t_train = Instant::now();
     let several = args.training_seeds > 1;
     let seeds: Vec<u64> = (0..args.training_seeds)
@@ -200,7 +209,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     } else {
         Progress::Hidden
     };
-    let mut set = JoinSet::new();
+    let mut set: JoinSet<Result<Done>> = JoinSet::new();
     for (t, (task, _)) in TARGET_TASKS.iter().enumerate() {
         for &seed in &seeds {
             let mut cfg = train_config(
@@ -228,27 +237,25 @@ pub async fn run(args: DemoArgs) -> Result<()> {
                 let _turn = limit.acquire_owned().await?;
                 println!("[2/4] training the models for {task} (training seed {seed})");
                 let report = train(cfg, dataset, dir.clone(), progress).await?;
-                anyhow::Ok(Trained {
+                Ok(Done::Trained(Trained {
                     task: t,
                     seed,
                     dir,
                     held_out: report.held_out,
-                })
+                }))
             });
         }
     }
-    let mut models = Vec::new();
+    let (mut models, mut evaluated) = (Vec::new(), Vec::new());
+    let mut train_s = 0.0;
     while let Some(done) = set.join_next().await {
-        models.push(done.context("training task")??);
-    }
-    models.sort_by_key(|m| (m.task, m.seed));
-    let train_s = t_train.elapsed().as_secs_f64();
-
-    // 3. Closed-loop trials, `jobs` cells at once. Every model runs the same trial seeds;
-    // `replay` uses no trained network, so it runs once per task.
-    let t_eval = Instant::now();
-    let mut set = JoinSet::new();
-    for m in &models {
+        let m = match done.context("demo task")?? {
+            Done::Evaluated(e) => {
+                evaluated.push(*e);
+                continue;
+            }
+            Done::Trained(m) => m,
+        };
         let task = TARGET_TASKS[m.task].0;
         for kind in PLANNERS {
             if kind == PlannerKind::Replay && m.seed != args.seed {
@@ -283,25 +290,26 @@ pub async fn run(args: DemoArgs) -> Result<()> {
                     "[3/4] evaluating {planner} on {task} (training seed {seed}): {trials} trials"
                 );
                 let (report, trace) = eval(&job, Some(json)).await?;
-                anyhow::Ok(Evaluated {
+                Ok(Done::Evaluated(Box::new(Evaluated {
                     seed,
                     report,
                     trace,
-                })
+                })))
             });
         }
+        models.push(m);
+        if models.len() == TARGET_TASKS.len() * seeds.len() {
+            train_s = t_train.elapsed().as_secs_f64();
+        }
     }
-    let mut evaluated = Vec::new();
-    while let Some(done) = set.join_next().await {
-        evaluated.push(done.context("evaluation task")??);
-    }
+    models.sort_by_key(|m| (m.task, m.seed));
     let order = |e: &Evaluated| {
         let task = TARGET_TASKS.iter().position(|t| t.0 == e.report.task);
         let planner = PLANNERS.iter().position(|p| p.name() == e.report.planner);
         (task, e.seed, planner)
     };
     evaluated.sort_by_key(order);
-    let eval_s = t_eval.elapsed().as_secs_f64();
+    let eval_s = t_train.elapsed().as_secs_f64() - train_s;
 
     // 4. Report.
     println!("[4/4] writing the report");
@@ -405,13 +413,14 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         &reports,
         &images,
         &out,
+        jobs,
         [record_s, train_s, eval_s, total_s],
     );
     let path = out.join("report.md");
     learn::model::store::write_atomic(&path, md.as_bytes())
         .with_context(|| format!("writing {}", path.display()))?;
     println!(
-        "report {} (record {record_s:.0} s, train {train_s:.0} s, evaluate {eval_s:.0} s, total {total_s:.0} s)",
+        "report {} (record {record_s:.0} s, until the last model was trained {train_s:.0} s, evaluation after that {eval_s:.0} s, total {total_s:.0} s)",
         path.display()
     );
     Ok(())
@@ -437,6 +446,7 @@ fn report_markdown(
     reports: &[host::eval::EvalReport],
     images: &[(&str, PathBuf)],
     out: &Path,
+    jobs: usize,
     seconds: [f64; 4],
 ) -> String {
     let mut s = String::new();
@@ -447,8 +457,10 @@ fn report_markdown(
         "Command: `hpm demo --preset {}{} --seed {}{}{}` · {trials} closed-loop trials per cell \
          and model in lockstep with the tasks' execution objects (different shape and stiffness from the \
          demonstrations) · rig: {rig_text} · demonstrations: {} per primitive task, \
-         {target_demos} per validation task (scripted operator, seeded) · wall time: record \
-         {:.0} s, train {:.0} s, evaluate {:.0} s, total {:.0} s.\n",
+         {target_demos} per validation task (scripted operator, seeded) · wall time, {jobs} \
+         job(s) at once, a model's trials beside the trainings still running: record {:.0} s, \
+         until the last model was trained {:.0} s, evaluation after that {:.0} s, total \
+         {:.0} s.\n",
         args.preset,
         if args.smoke { " --smoke" } else { "" },
         args.seed,
