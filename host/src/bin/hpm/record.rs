@@ -11,7 +11,6 @@ use robot::Robot;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
-use std::time::Duration;
 
 /// `hpm record` without a live view.
 #[cfg_attr(not(feature = "rig"), allow(dead_code))]
@@ -78,11 +77,7 @@ pub(crate) async fn record_live(
             None => {
                 let seed = args.seed.wrapping_add((first + e) as u64);
                 let mut setup = Setup::open(&args, &task_path, seed).await?;
-                setup
-                    .links
-                    .wait_ready(Duration::from_secs(5))
-                    .await
-                    .context("connecting to the boards")?;
+                setup.wait_ready().await?;
                 let (_, pair, rig) = setup.bilateral();
                 (pair, rig)
             }

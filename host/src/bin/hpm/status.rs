@@ -11,11 +11,7 @@ use std::time::{Duration, Instant};
 
 pub(crate) async fn status(args: RigArgs, task: PathBuf, window: f64) -> Result<()> {
     let mut setup = Setup::open_observer(&args, &task, args.seed).await?;
-    setup
-        .links
-        .wait_ready(Duration::from_secs(5))
-        .await
-        .context("connecting to the boards")?;
+    setup.wait_ready().await?;
     let report = host::status::collect(&mut setup.links, Duration::from_secs_f64(window)).await?;
     print!("{}", report.to_table());
     setup.links.shutdown().await;
@@ -24,11 +20,7 @@ pub(crate) async fn status(args: RigArgs, task: PathBuf, window: f64) -> Result<
 
 pub(crate) async fn bench(args: RigArgs, task: PathBuf, seconds: f64) -> Result<()> {
     let mut setup = Setup::open(&args, &task, args.seed).await?;
-    setup
-        .links
-        .wait_ready(Duration::from_secs(5))
-        .await
-        .context("connecting to the boards")?;
+    setup.wait_ready().await?;
     let (robot, mut pair, _rig) = setup.bilateral();
     if let Err(e) = pair.engage(EngageOptions::default()).await {
         // The pair already sent Stop to every board; let the link tasks write it.

@@ -22,11 +22,7 @@ pub(crate) async fn teleop(
     // A bad task file is an error before anything connects, on hardware too.
     let task_info = TaskInfo::load(locate(&task)).context("--task")?;
     let mut setup = Setup::open(&args, &task, args.seed).await?;
-    setup
-        .links
-        .wait_ready(Duration::from_secs(5))
-        .await
-        .context("connecting to the boards")?;
+    setup.wait_ready().await?;
     let (robot, mut pair, rig) = setup.bilateral();
     let mut live = match LiveSlot::start(live, &robot).await {
         Ok(l) => l,

@@ -41,6 +41,14 @@ pub(crate) struct Setup {
 }
 
 impl Setup {
+    /// Waits until every board has answered (at most 5 s of the links' clock).
+    pub(crate) async fn wait_ready(&mut self) -> Result<()> {
+        self.links
+            .wait_ready(Duration::from_secs(5))
+            .await
+            .context("connecting to the boards")
+    }
+
     pub(crate) async fn open(args: &RigArgs, task: &Path, seed: u64) -> Result<Setup> {
         Setup::open_scene(args, task, seed, None, false).await
     }
