@@ -133,9 +133,8 @@ pub fn rig_links_with(
 ) -> Result<crate::pair::PairLinks, crate::setup::SetupError> {
     let ports =
         crate::setup::board_ports(robot, &[ArmSide::Leader, ArmSide::Follower], None, None)?;
-    let conns = crate::setup::connectors(ports, crate::setup::DEFAULT_BAUD, |arm, board| {
-        rig.take(arm, board)
-    })?;
+    let conns =
+        crate::setup::connectors(ports, robot.link.baud, |arm, board| rig.take(arm, board))?;
     let rig_options = rig.handle.options();
     let mut options = match rig_options.clock {
         Clock::Lockstep => {

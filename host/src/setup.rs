@@ -9,8 +9,12 @@ use crate::link::{ArmSide, Connector};
 use protocol::BoardConfig;
 use robot::Robot;
 
-/// Serial baud rate used for real boards, bit/s (ptys ignore it).
-pub const DEFAULT_BAUD: u32 = 3_000_000;
+/// The baud rate serial devices are opened at, bit/s: `flag` (`hpm --baud`) if given, else
+/// the robot file's `[link] baud` ([`robot::LinkSettings`], which defaults to the boards'
+/// rate). Ptys, TCP and the in-process rig ignore it.
+pub fn link_baud(robot: &Robot, flag: Option<u32>) -> u32 {
+    flag.unwrap_or(robot.link.baud)
+}
 
 /// Why the boards could not be mapped to ports.
 #[derive(Debug, thiserror::Error)]
@@ -114,7 +118,8 @@ pub fn board_ports(
     Ok(out)
 }
 
-/// Connectors for every board; `rig` is asked for the boards on the in-process rig.
+/// Connectors for every board; serial devices are opened at `baud`, bit/s (see
+/// [`link_baud`]); `rig` is asked for the boards on the in-process rig.
 pub fn connectors(
     ports: Vec<BoardPort>,
     baud: u32,
@@ -145,9 +150,9 @@ pub fn parse_port_list(s: &str) -> Vec<String> {
         .collect()
 }
 
-/// Parses a numeric flag that must be a finite number above zero (a rate in Hz, a baud
-/// rate in bit/s): a negative, zero, NaN, infinite or non-numeric value is refused, naming
-/// the value (clap adds the flag).
+/// Parses a numeric flag that must be a finite number above zero (a rate in Hz, a duration
+/// in s): a negative, zero, NaN, infinite or non-numeric value is refused, naming the value
+/// (clap adds the flag).
 pub fn positive_number(text: &str) -> Result<f64, String> {
     let value: f64 = text
         .trim()

@@ -1,8 +1,9 @@
 //! Flags are checked before anything connects or moves: a negative, zero, NaN, infinite or
-//! non-numeric duration, window or rate, a count (episodes, trials, demonstrations, seeds,
-//! jobs, joints) below 1, and a planner or preset that does not exist, are
-//! refused by `hpm` with an error naming the flag and the value, exit status 2 (usage), and
-//! no panic; `--help` lists the planners and presets.
+//! non-numeric duration, window or rate, a baud rate that is not a whole number of at least
+//! 1, a count (episodes, trials, demonstrations, seeds, jobs, joints) below 1, and a planner
+//! or preset that does not exist, are refused by `hpm` with an error naming the flag and the
+//! value, exit status 2 (usage), and no panic; `--baud` defaults to the robot file's
+//! `[link] baud`; `--help` lists the planners and presets.
 
 use std::process::{Command, Output};
 
@@ -16,7 +17,7 @@ fn hpm(args: &[&str]) -> Output {
 
 #[test]
 fn bad_numbers_and_names_are_refused_naming_the_flag() {
-    let cases: [(&[&str], &str, &str); 18] = [
+    let cases: [(&[&str], &str, &str); 19] = [
         (&["status", "--window=-1"], "--window", "-1"),
         (&["status", "--window", "NaN"], "--window", "NaN"),
         (&["teleop", "--duration=-5"], "--duration", "-5"),
@@ -39,6 +40,7 @@ fn bad_numbers_and_names_are_refused_naming_the_flag() {
         ),
         (&["protocol", "--rate-hz=-1000"], "--rate-hz", "-1000"),
         (&["protocol", "--baud", "0"], "--baud", "0"),
+        (&["teleop", "--baud=-9600"], "--baud", "-9600"),
         (
             &["run", "--model", "none", "--planner", "greedy"],
             "--planner",
@@ -86,6 +88,28 @@ fn bad_numbers_and_names_are_refused_naming_the_flag() {
             "hpm {args:?}: {err}"
         );
         assert!(!err.contains("panicked"), "hpm {args:?}: {err}");
+    }
+}
+
+#[test]
+fn baud_defaults_to_the_robot_file_and_the_flag_overrides_it() {
+    let robot = robot::Robot::load(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../robots/crane-x7.toml"
+    ))
+    .expect("robot file");
+    for (args, baud) in [
+        (&["protocol"][..], robot.link.baud),
+        (&["protocol", "--baud", "1000000"][..], 1_000_000),
+    ] {
+        let out = hpm(args);
+        let text = String::from_utf8_lossy(&out.stdout);
+        println!("hpm {args:?}:\n{text}");
+        assert!(out.status.success(), "hpm {args:?}: {text}");
+        assert!(
+            text.contains(&format!("of {baud} baud")),
+            "hpm {args:?}: {text}"
+        );
     }
 }
 

@@ -25,7 +25,7 @@ use host::bilateral::{Bilateral, EngageOptions};
 use host::coupling::{Coupling, CouplingOptions, Phase};
 use host::link::{ArmSide, BoardSession, FramedLink, LinkError};
 use host::pair::{LinkOptions, PairLinks};
-use host::setup::{board_ports, connectors, DEFAULT_BAUD};
+use host::setup::{board_ports, connectors};
 use host::state::ArmLayout;
 use protocol::{
     ArmMode, Decoder, Hello, Mode, ToBoard, ToHost, MAX_FRAME, PROTOCOL_VERSION, SCHEMA_HASH,
@@ -68,7 +68,7 @@ fn pty_links(rig: &HilMock, robot: &Robot, lossy: bool) -> PairLinks {
     )
     .expect("ports");
     assert!(ports.iter().all(|p| !p.is_rig()), "every board on a pty");
-    let conns = connectors(ports, DEFAULT_BAUD, |_, _| {
+    let conns = connectors(ports, robot.link.baud, |_, _| {
         Err("no in-process rig in this test".into())
     })
     .expect("connectors");
@@ -92,7 +92,7 @@ fn bilateral(links: PairLinks, robot: &Robot) -> Bilateral {
 }
 
 fn open_pty(path: &str) -> tokio_serial::SerialStream {
-    tokio_serial::SerialStream::open(&tokio_serial::new(path, DEFAULT_BAUD))
+    tokio_serial::SerialStream::open(&tokio_serial::new(path, robot().link.baud))
         .unwrap_or_else(|e| panic!("open {path}: {e}"))
 }
 

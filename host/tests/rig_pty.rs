@@ -9,7 +9,7 @@ use host::coupling::{Coupling, CouplingOptions};
 use host::link::ArmSide;
 use host::pair::{LinkOptions, PairLinks};
 use host::rig::{arm_of, Clock};
-use host::setup::{board_ports, connectors, DEFAULT_BAUD};
+use host::setup::{board_ports, connectors};
 use host::state::ArmLayout;
 use robot::{Chain, Robot};
 use std::path::PathBuf;
@@ -54,8 +54,10 @@ async fn teleoperation_over_ptys() {
     )
     .expect("ports");
     assert!(ports.iter().all(|p| !p.is_rig()));
-    let conns = connectors(ports, DEFAULT_BAUD, |_, _| Err("no in-process rig".into()))
-        .expect("connectors");
+    let conns = connectors(ports, robot.link.baud, |_, _| {
+        Err("no in-process rig".into())
+    })
+    .expect("connectors");
     let mut opts = LinkOptions::for_rate(robot.boards.servo_hz);
     opts.deadline = Duration::from_millis(200);
     let mut links = PairLinks::spawn(ArmLayout::of(&robot), conns, opts);

@@ -2,11 +2,12 @@
 //!
 //! One TOML file describes one arm: its joints in chain order (base → tip), each with
 //! kinematics, the inertial of the link it moves, the nominal control parameters, limits,
-//! motor, emulated-plant friction and its board/port, plus board-level settings and the
-//! gripper geometry. The rig, the firmware configuration (through
+//! motor, emulated-plant friction and its board/port, plus board-level settings, the serial
+//! link's baud rate and the gripper geometry. The rig, the firmware configuration (through
 //! [`Robot::board_configs`](crate::Robot::board_configs)) and the host all read the same file.
 //!
-//! Units: m, rad, kg, kg·m², N·m, N·m/(rad/s), A, V, Ω, H, Hz, rad/s, ms as the field says.
+//! Units: m, rad, kg, kg·m², N·m, N·m/(rad/s), A, V, Ω, H, Hz, rad/s, ms, bit/s as the field
+//! says.
 //!
 //! A joint with `locked = true` stays in the file (it is part of the kinematic chain and
 //! keeps its gains so it can be unlocked by editing one line), but it has no board: the rig
@@ -26,6 +27,9 @@ pub struct Robot {
     pub description: String,
     /// Settings shared by every board of the arm.
     pub boards: BoardSettings,
+    /// The serial link to the boards; absent: [`LinkSettings::default`].
+    #[serde(default)]
+    pub link: LinkSettings,
     /// Gripper geometry (fingers, pads, tool point); absent for an arm without a gripper.
     #[serde(default)]
     pub gripper: Option<Gripper>,
@@ -65,6 +69,31 @@ pub struct BoardSettings {
 
 fn one() -> u16 {
     1
+}
+
+/// The serial link between the host and every board of the arm (`[link]` in the file).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LinkSettings {
+    /// UART baud rate, bit/s (8N1: 10 bits on the line per byte). It must be the rate the
+    /// boards' firmware runs its UART at; the host opens serial devices at it unless
+    /// `hpm --baud` overrides it. Ptys, TCP (QEMU) and the in-process rig ignore it.
+    /// Absent: [`LinkSettings::DEFAULT_BAUD`].
+    pub baud: u32,
+}
+
+impl LinkSettings {
+    /// The B-G431B-ESC1 firmware's link rate (`LINK_BAUD` in
+    /// `firmware/boards/b-g431b-esc1/src/board.rs`; a test checks they agree), bit/s.
+    pub const DEFAULT_BAUD: u32 = 2_000_000;
+}
+
+impl Default for LinkSettings {
+    fn default() -> Self {
+        LinkSettings {
+            baud: LinkSettings::DEFAULT_BAUD,
+        }
+    }
 }
 
 /// Latched Timeout behaviour.

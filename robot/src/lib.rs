@@ -1,8 +1,9 @@
 //! The robot description and robot-generic arm math.
 //!
 //! - [`Robot`]: the description file (TOML) — joints, kinematics, inertials, gains, limits,
-//!   motors, plant friction, gripper geometry and the joint → board → port mapping — loaded
-//!   with [`Robot::load`] and validated with errors naming file, field and value.
+//!   motors, plant friction, gripper geometry, the joint → board → port mapping and the
+//!   link's baud rate ([`LinkSettings`]) — loaded with [`Robot::load`] and validated with
+//!   errors naming file, field and value.
 //! - [`Robot::board_configs`]: the [`protocol::BoardConfig`] each board is sent.
 //! - [`Chain`]: serial-chain kinematics and dynamics built from a [`Robot`]: forward
 //!   kinematics, Jacobians, mass matrix, recursive Newton–Euler (gravity, Coriolis), and a
@@ -19,7 +20,7 @@ mod validate;
 
 pub use boards::{BoardInfo, RIG_PORT};
 pub use chain::{Body, Chain, ChainJoint};
-pub use description::{Gripper, Joint, Robot};
+pub use description::{Gripper, Joint, LinkSettings, Robot};
 pub use error::RobotError;
 pub use validate::MAX_ROBOT_JOINTS;
 

@@ -136,6 +136,9 @@ pub(crate) fn validate(robot: &Robot) -> Result<(), RobotError> {
             ),
         ));
     }
+    if robot.link.baud == 0 {
+        return Err(c.fail("link.baud", 0, "must be > 0 (bit/s)"));
+    }
 
     if robot.joints.is_empty() {
         return Err(c.fail("joints", "[]", "needs at least one joint"));

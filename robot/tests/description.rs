@@ -1,7 +1,7 @@
 //! The shipped robot description parses, maps joints to boards, converts to board configs,
 //! and every kind of bad value is rejected with an error naming file, field and value.
 
-use robot::{Robot, RobotError};
+use robot::{LinkSettings, Robot, RobotError};
 use toml::Value;
 
 const SHIPPED: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../robots/crane-x7.toml");
@@ -250,6 +250,7 @@ fn bad_values_name_file_field_and_value() {
             "20",
             "strictly between",
         ),
+        ("link.baud", I(0), "link.baud", "0", "must be > 0"),
         (
             "gripper.joint",
             S("joint7".into()),
@@ -286,6 +287,77 @@ fn bad_values_name_file_field_and_value() {
         }
     }
     assert!(failures.is_empty(), "{failures:#?}");
+}
+
+/// The B-G431B-ESC1 firmware's `LINK_BAUD`, bit/s, read from its source text: the board crate
+/// is a cargo workspace of its own (it builds for the Cortex-M with its own config), and cargo
+/// refuses it as a path dependency of this workspace ("multiple workspace roots found").
+fn esc1_link_baud() -> u32 {
+    const BOARD: &str = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../firmware/boards/b-g431b-esc1/src/board.rs"
+    );
+    let text = std::fs::read_to_string(BOARD).expect("board source is readable");
+    let value = text
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("pub const LINK_BAUD: u32 ="))
+        .expect("board.rs declares `pub const LINK_BAUD: u32 = …;`");
+    let value = value.trim().trim_end_matches(';').replace('_', "");
+    value
+        .parse()
+        .unwrap_or_else(|e| panic!("LINK_BAUD = {value:?}: {e}"))
+}
+
+#[test]
+fn committed_robot_files_use_the_esc1_link_baud() {
+    let board = esc1_link_baud();
+    println!("B-G431B-ESC1 LINK_BAUD = {board} bit/s");
+    assert_eq!(
+        LinkSettings::DEFAULT_BAUD,
+        board,
+        "the default of a file without [link]"
+    );
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../robots");
+    let mut files: Vec<_> = std::fs::read_dir(dir)
+        .expect("robots/ is readable")
+        .map(|e| e.expect("robots/ entry").path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort();
+    assert!(!files.is_empty(), "no robot files in {dir}");
+    for file in files {
+        let robot = Robot::load(&file).expect("committed robot file is valid");
+        println!("{}: link.baud = {}", file.display(), robot.link.baud);
+        assert_eq!(
+            robot.link.baud,
+            board,
+            "{}: [link] baud differs from the ESC1 firmware's LINK_BAUD",
+            file.display()
+        );
+    }
+}
+
+#[test]
+fn link_baud_defaults_to_the_board_rate_and_must_be_a_whole_number() {
+    let mut doc: Value = toml::from_str(&shipped_text()).unwrap();
+    doc.as_table_mut().unwrap().remove("link");
+    let robot = Robot::from_toml_str(&toml::to_string(&doc).unwrap(), "no-link.toml").unwrap();
+    assert_eq!(robot.link.baud, LinkSettings::DEFAULT_BAUD);
+
+    // Negative or fractional: not a u32, refused by the parser naming the key.
+    for bad in [Value::Integer(-1), Value::Float(2.5e6)] {
+        set(&mut doc, "link", Value::Table(Default::default()));
+        set(&mut doc, "link.baud", bad.clone());
+        let e = Robot::from_toml_str(&toml::to_string(&doc).unwrap(), "robots/crane-x7.toml")
+            .unwrap_err();
+        println!("{e}");
+        assert!(matches!(e, RobotError::Parse { .. }), "{bad}: {e}");
+        let msg = e.to_string();
+        assert!(
+            msg.starts_with("robots/crane-x7.toml: ") && msg.contains("baud"),
+            "{bad}: {msg}"
+        );
+    }
 }
 
 #[test]

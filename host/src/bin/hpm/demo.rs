@@ -170,7 +170,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
             robot: args.robot.clone(),
             leader_ports: None,
             follower_ports: None,
-            baud: host::setup::DEFAULT_BAUD,
+            baud: None,
             seed: args.seed.wrapping_mul(1000).wrapping_add(100 * k as u64),
             realtime: false,
             ideal_current_loop: args.ideal_current_loop,

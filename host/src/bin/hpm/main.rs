@@ -6,10 +6,10 @@
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
-use host::setup::DEFAULT_BAUD;
 use host::wire;
+use robot::Robot;
 use std::net::SocketAddr;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 #[cfg(feature = "rig")]
 mod demo;
@@ -50,9 +50,9 @@ struct RigArgs {
     /// Follower ports, as `--leader-ports`.
     #[arg(long)]
     follower_ports: Option<String>,
-    /// Serial baud rate, bit/s.
-    #[arg(long, default_value_t = DEFAULT_BAUD)]
-    baud: u32,
+    /// Serial baud rate, bit/s (default: the robot file's `[link] baud`).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    baud: Option<u32>,
     /// In-process rig: seed of everything random.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -81,15 +81,18 @@ struct RigArgs {
 enum Cmd {
     /// Print the link protocol's identity and frame budget.
     Protocol {
+        /// Robot description file (its `[link] baud` is the default `--baud`).
+        #[arg(long, default_value = "robots/crane-x7.toml")]
+        robot: PathBuf,
         /// Joints per board to size frames for.
         #[arg(long, default_value_t = 7, value_parser = host::setup::count)]
         joints: usize,
         /// Servo / stream rate, Hz.
         #[arg(long, default_value_t = 1000.0, value_parser = host::setup::positive_number)]
         rate_hz: f64,
-        /// UART baud rate, bit/s.
-        #[arg(long, default_value_t = 3_000_000.0, value_parser = host::setup::positive_number)]
-        baud: f64,
+        /// UART baud rate, bit/s (default: the robot file's `[link] baud`).
+        #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+        baud: Option<u32>,
     },
     /// Bilateral teleoperation: leader ⇄ follower every servo tick, until Ctrl-C (or
     /// --duration). On the rig the scripted operator of --task moves the leader.
@@ -249,12 +252,13 @@ fn main() -> Result<()> {
         .init();
     let cli = Cli::parse();
     if let Cmd::Protocol {
+        robot,
         joints,
         rate_hz,
         baud,
-    } = cli.command
+    } = &cli.command
     {
-        return protocol_info(joints, rate_hz, baud);
+        return protocol_info(robot, *joints, *rate_hz, *baud);
     }
     if let Cmd::Plot {
         episode,
@@ -353,7 +357,11 @@ fn main() -> Result<()> {
     })
 }
 
-fn protocol_info(joints: usize, rate_hz: f64, baud: f64) -> Result<()> {
+fn protocol_info(robot: &Path, joints: usize, rate_hz: f64, baud: Option<u32>) -> Result<()> {
+    let robot_path = wiring::locate(robot);
+    let robot = Robot::load(&robot_path)
+        .with_context(|| format!("loading robot file {}", robot_path.display()))?;
+    let baud = host::setup::link_baud(&robot, baud);
     println!("protocol version {}", protocol::PROTOCOL_VERSION);
     println!("schema hash      {:#018x}", protocol::SCHEMA_HASH);
     let period = 1.0 / rate_hz;
@@ -370,7 +378,7 @@ fn protocol_info(joints: usize, rate_hz: f64, baud: f64) -> Result<()> {
     ] {
         println!(
             "{name:<10} {len:>4} B per frame, {:>5.1} % of {baud} baud at {rate_hz} Hz",
-            100.0 * wire::line_use(len, period, baud)
+            100.0 * wire::line_use(len, period, f64::from(baud))
         );
     }
     Ok(())

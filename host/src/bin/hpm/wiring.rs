@@ -9,7 +9,7 @@ use host::bilateral::{Bilateral, EngageOptions};
 use host::coupling::Coupling;
 use host::link::{ArmSide, Connector};
 use host::pair::{LinkOptions, PairLinks};
-use host::setup::{board_ports, connectors, parse_port_list};
+use host::setup::{board_ports, connectors, link_baud, parse_port_list};
 use host::state::ArmLayout;
 use robot::Robot;
 use std::net::SocketAddr;
@@ -140,7 +140,7 @@ impl Setup {
         let _ = (task, seed, needs_rig, autonomous);
         let conns = connectors(
             ports,
-            args.baud,
+            link_baud(&robot, args.baud),
             |arm, board| -> Result<Connector, String> {
                 #[cfg(feature = "rig")]
                 {
