@@ -127,7 +127,13 @@ fn target_task_roles_primitive_table_and_playback_reference() {
     // Held-out errors beside persistence for the networks with held-out episodes.
     let names: Vec<&str> = report.held_out.iter().map(|r| r.network.as_str()).collect();
     assert!(
-        names.starts_with(&["upper", "upper (free-run 1 s)", "baseline_lower", "l_to_f"]),
+        names.starts_with(&[
+            "upper",
+            "upper (free-run 1 s)",
+            "upper (as run)",
+            "baseline_lower",
+            "l_to_f"
+        ]),
         "{names:?}"
     );
     assert!(report

@@ -178,3 +178,16 @@ impl Manifest {
         self.networks.iter().find(|n| n.name == name)
     }
 }
+
+/// The anchor period an upper LSTM runs with ([`crate::kernels::LstmStack::rollout`]'s
+/// `every`), from the rollout period it was trained with (`upper_rollout`) and the manifest's
+/// `upper_run_anchor`: as trained when it was teacher-forced (`≤ 1`) or no run anchor is
+/// stored, [`crate::kernels::FIRST_INPUT_ONLY`] for `Some(0)`.
+pub fn upper_anchor_period(trained: usize, run_anchor: Option<usize>) -> usize {
+    match run_anchor {
+        _ if trained <= 1 => trained,
+        None => trained,
+        Some(0) => crate::kernels::FIRST_INPUT_ONLY,
+        Some(every) => every,
+    }
+}

@@ -332,13 +332,7 @@ impl Model {
 
     /// The anchor period the upper LSTMs run with ([`LstmStack::rollout`]'s `every`).
     fn upper_anchor(&self) -> usize {
-        let trained = self.manifest.upper_rollout;
-        match self.manifest.upper_run_anchor {
-            _ if trained <= 1 => trained,
-            None => trained,
-            Some(0) => crate::kernels::FIRST_INPUT_ONLY,
-            Some(every) => every,
-        }
+        manifest::upper_anchor_period(self.manifest.upper_rollout, self.manifest.upper_run_anchor)
     }
 
     fn wrong_kind(&self, name: &str, kind: &str) -> LearnError {

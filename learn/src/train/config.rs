@@ -21,6 +21,18 @@ pub struct MlpSize {
     pub width: usize,
 }
 
+/// How the kept epoch of an upper LSTM is chosen (and when its training stops early).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum UpperSelection {
+    /// Lowest validation loss: the training objective on the held-out windows.
+    ValidationLoss,
+    /// Lowest joint-angle error on the held-out episodes run the way the model runs in closed
+    /// loop: from the episode's first state on the LSTM's own predictions, reading the
+    /// recorded state only at the run anchors ([`TrainConfig::run_anchor_steps`]).
+    AsRun,
+}
+
 /// Everything `train` needs to know besides the data.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
@@ -58,6 +70,8 @@ pub struct TrainConfig {
     /// at the first step and every this many model steps after, in between they run on their
     /// own plan (manifest `upper_run_anchor`). 0: at the first step only.
     pub run_anchor_steps: usize,
+    /// How the kept epoch of each upper LSTM is chosen.
+    pub upper_selection: UpperSelection,
     /// Fraction of each task's episodes held out for validation (whole episodes, see
     /// [`crate::prepare`]).
     pub validation_fraction: f64,
@@ -96,6 +110,7 @@ pub struct TrainConfig {
     pub validation_batches: usize,
     /// Also train the learning-based model (upper LSTM with proportion head).
     pub train_learning_based: bool,
+
     /// Train only on episodes whose recorded outcome is one of these (empty: every episode).
     pub outcomes: Vec<String>,
     /// Task the model is for (a dataset task name, e.g. `validation-two-object`). Its episodes
@@ -170,6 +185,16 @@ impl TrainConfig {
             // tuning model 10/0/5 anchored every 32, 10/8/10 at the start only; the seed-1
             // demo model 8/1/10 and 10/10/10.
             run_anchor_steps: 0,
+            // The kept epoch of each upper LSTM is the one whose held-out episodes, run as in
+            // closed loop (from the first state on its own plan), stay nearest the recorded
+            // joint angles. That error swings 0.1–1 from one epoch to the next while the
+            // validation loss (32-step anchored windows) hardly moves, so the loss keeps an
+            // epoch whose plan may end centimetres off. Tuning (dataset of seed 2, two-object,
+            // trials 5000–5009, of 10; baseline / sampling / learning-based): training seed 0
+            // by the loss 7/0/0, as run 7/8/1; seed 3 as run 7/9/0; right-to-left seed 0 as
+            // run 10/10/10. Started from the trained upper LSTM instead (a proportion head
+            // added at zero), the learning-based one lost its plan within an epoch: 0 and 0.
+            upper_selection: UpperSelection::AsRun,
             validation_fraction: 0.2,
             primitives_per_demo: 10,
             segment_jitter: 0.1,
@@ -243,6 +268,19 @@ impl TrainConfig {
             validation_batches: 4,
             ..Self::paper()
         }
+    }
+
+    /// The anchor period the upper LSTMs run with (see
+    /// [`crate::model::manifest::upper_anchor_period`]).
+    pub fn run_anchor(&self) -> usize {
+        crate::model::manifest::upper_anchor_period(
+            if self.rollout_steps > 1 {
+                self.rollout_steps
+            } else {
+                0
+            },
+            Some(self.run_anchor_steps),
+        )
     }
 
     /// The presets' names, as [`TrainConfig::preset`] takes them.

@@ -1,5 +1,6 @@
 //! One network's training loop: Adam, seeded shuffles, validation each epoch, early stopping
-//! on the validation loss (the best model is kept), a progress bar with the losses.
+//! on the validation loss or on a caller's selection score (the best model is kept), a
+//! progress bar with the losses.
 
 use super::config::TrainConfig;
 use crate::error::LearnError;
@@ -21,9 +22,17 @@ pub struct Curve {
     pub train: Vec<f64>,
     /// Validation loss per epoch (NaN when there is no validation data).
     pub validation: Vec<f64>,
+    /// Selection score per epoch when the kept epoch is chosen by one other than the
+    /// validation loss (empty otherwise); lower is better.
+    pub selection: Vec<f64>,
     /// Epoch (0-based) of the kept model.
     pub best_epoch: usize,
 }
+
+/// Score of a network's weights after an epoch (lower is better), computed on the held-out
+/// data by the caller: what chooses the kept epoch and stops training early in place of the
+/// validation loss.
+pub type Selection<'a, M> = &'a dyn Fn(&M) -> Result<f64, LearnError>;
 
 /// Noise source handed to the loss in training mode.
 pub type NoiseRng = Xoshiro256PlusPlus;
@@ -37,7 +46,8 @@ pub fn shuffle<T>(v: &mut [T], rng: &mut impl Rng) {
 }
 
 /// Trains `model` with `loss(model, batch, device, noise)`; `noise` is `Some` in training
-/// mode. Returns the model with the best validation loss.
+/// mode. Returns the model with the best validation loss, or with the best `select` score
+/// when there is one and validation data.
 #[allow(clippy::too_many_arguments)]
 pub fn fit<M, F>(
     mut model: M,
@@ -48,6 +58,7 @@ pub fn fit<M, F>(
     validation: &[SampleAt],
     device: &Device,
     bar: &ProgressBar,
+    select: Option<Selection<'_, M>>,
     loss: F,
 ) -> Result<(M, Curve), LearnError>
 where
@@ -69,6 +80,7 @@ where
         name: name.to_string(),
         train: Vec::new(),
         validation: Vec::new(),
+        selection: Vec::new(),
         best_epoch: 0,
     };
     let mut best = (f64::INFINITY, model.clone());
@@ -108,8 +120,8 @@ where
             bar.inc(1);
         }
         let train_loss = sum / batches_per_epoch as f64;
-        let val_loss = if val.is_empty() {
-            f64::NAN
+        let (val_loss, selected) = if val.is_empty() {
+            (f64::NAN, None)
         } else {
             let m = model.valid();
             let mut total = 0.0;
@@ -118,16 +130,24 @@ where
                 total += scalar(loss(&m, chunk, &plain, None))? * chunk.len() as f64;
                 count += chunk.len();
             }
-            total / count as f64
+            let selected = select.map(|f| f(&m)).transpose()?;
+            (total / count as f64, selected)
         };
         curve.train.push(train_loss);
         curve.validation.push(val_loss);
-        let score = if val_loss.is_nan() {
-            train_loss
-        } else {
-            val_loss
+        if let Some(v) = selected {
+            curve.selection.push(v);
+        }
+        let score = match selected {
+            Some(v) if v.is_finite() => v,
+            Some(_) => f64::INFINITY,
+            None if val_loss.is_nan() => train_loss,
+            None => val_loss,
         };
-        bar.set_message(format!("{name} loss {train_loss:.4} val {val_loss:.4}"));
+        bar.set_message(match selected {
+            Some(v) => format!("{name} loss {train_loss:.4} val {val_loss:.4} select {v:.4}"),
+            None => format!("{name} loss {train_loss:.4} val {val_loss:.4}"),
+        });
         if score < best.0 {
             best = (score, model.clone());
             curve.best_epoch = epoch;
@@ -147,4 +167,57 @@ fn scalar(t: Tensor<1>) -> Result<f64, LearnError> {
     v.first()
         .map(|x| *x as f64)
         .ok_or_else(|| LearnError::Training("empty loss tensor".into()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernels::Activation;
+    use crate::train::nets::{matrix, Init, MlpNet};
+    use std::cell::Cell;
+
+    /// A 1→1 MLP fitted to y = 2 (loss falls every epoch) with `select` in place of the loss.
+    fn run(select: Option<Selection<'_, MlpNet>>, cfg: &TrainConfig) -> Curve {
+        let device = Device::flex().autodiff();
+        let model = MlpNet::new(&[1, 1], &mut Init::new(3), &device);
+        let samples: Vec<SampleAt> = (0..8).map(|k| (0, k)).collect();
+        let loss = |m: &MlpNet, at: &[SampleAt], dev: &Device, _: Option<&mut NoiseRng>| {
+            let x = matrix(vec![1.0; at.len()], at.len(), 1, dev);
+            let y = matrix(vec![2.0; at.len()], at.len(), 1, dev);
+            (m.forward(x, Activation::Relu) - y).powi_scalar(2).mean()
+        };
+        let bar = ProgressBar::hidden();
+        let (_, curve) = fit(
+            model, "net", cfg, 1, &samples, &samples, &device, &bar, select, loss,
+        )
+        .expect("trains");
+        curve
+    }
+
+    #[test]
+    fn a_selection_score_chooses_the_kept_epoch_and_stops_training() {
+        let cfg = TrainConfig {
+            batch_size: 4,
+            batches_per_epoch: 2,
+            max_epochs: 20,
+            patience: 3,
+            validation_batches: 1,
+            ..TrainConfig::quick()
+        };
+        // The loss alone keeps the last epoch (it falls every epoch) and runs them all.
+        let by_loss = run(None, &cfg);
+        assert_eq!(by_loss.train.len(), 20);
+        assert!(by_loss.selection.is_empty());
+        // A score best at the third epoch and worse after keeps that one and stops 3 later.
+        let epoch = Cell::new(0usize);
+        let score = |_: &MlpNet| {
+            let e = epoch.get();
+            epoch.set(e + 1);
+            Ok([5.0, 4.0, 1.0, 2.0, 3.0, 3.0, 0.5][e.min(6)])
+        };
+        let chosen = run(Some(&score), &cfg);
+        assert_eq!(chosen.best_epoch, 2);
+        assert_eq!(chosen.train.len(), 6);
+        assert_eq!(chosen.selection, vec![5.0, 4.0, 1.0, 2.0, 3.0, 3.0]);
+    }
 }

@@ -199,12 +199,15 @@ pub fn lstm_error(
 }
 
 /// Held-out drift of an upper LSTM fed its own predictions, as in closed loop: re-anchored
-/// to the recording every `every` model steps, the states it rolls to are scored against the
-/// recorded ones, beside persistence holding the anchor state (standing still).
+/// to the recording every `every` model steps (pulled the fraction `pull` of the way to it at
+/// every other step), the states it rolls to are scored against the recorded ones, beside
+/// persistence holding the anchor state (standing still).
+#[allow(clippy::too_many_arguments)]
 pub fn lstm_rollout_error(
     data: &Prepared,
     net: &LstmNet,
     every: usize,
+    pull: f32,
     name: &str,
     samples: &[SampleAt],
     device: &Device,
@@ -218,7 +221,7 @@ pub fn lstm_rollout_error(
         let (_, seen) = net.rollout(
             cube(x.clone(), chunk.len(), s, d, device),
             every,
-            0.0,
+            pull,
             data.residual,
         );
         let seen = to_vec(seen)?;

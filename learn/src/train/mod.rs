@@ -17,7 +17,7 @@ pub mod held_out;
 pub mod nets;
 pub mod plot;
 
-pub use config::{LstmSize, MlpSize, TrainConfig};
+pub use config::{LstmSize, MlpSize, TrainConfig, UpperSelection};
 pub use fit::Curve;
 pub use held_out::HeldOutError;
 
@@ -30,7 +30,7 @@ use crate::roles::{assign, spread};
 use burn::module::Module;
 use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Tensor};
-use fit::{fit, NoiseRng};
+use fit::{fit, NoiseRng, Selection};
 use indicatif::{ProgressBar, ProgressStyle};
 use nets::{cube, matrix, Init, LstmNet, MlpNet};
 use rand_distr::{Distribution, StandardNormal};
@@ -131,6 +131,32 @@ fn noisy(
 const FREE_RUN_S: f64 = 1.0;
 /// Row name of that check in the held-out table.
 const FREE_RUN_NAME: &str = "upper (free-run 1 s)";
+/// Suffix of the held-out rows of the upper LSTMs run the way they run in closed loop.
+const AS_RUN_SUFFIX: &str = " (as run)";
+/// Held-out windows the as-run selection score rolls out at most (evenly strided over the
+/// episodes and decimation phases), so that scoring an epoch costs a fraction of training it.
+const SELECTION_WINDOWS: usize = 32;
+
+/// An upper LSTM's held-out error on `windows` run the way it runs in closed loop
+/// (`config.run_anchor()`, `config.rollout_pull`), beside standing still at each anchor.
+fn as_run_error(
+    data: &Prepared,
+    config: &TrainConfig,
+    net: &LstmNet,
+    name: &str,
+    windows: &[SampleAt],
+    device: &Device,
+) -> Result<Option<HeldOutError>, LearnError> {
+    held_out::lstm_rollout_error(
+        data,
+        net,
+        config.run_anchor(),
+        config.rollout_pull,
+        name,
+        windows,
+        device,
+    )
+}
 
 fn mse<const D: usize>(a: Tensor<D>, b: Tensor<D>) -> Tensor<1> {
     (a - b).powi_scalar(2).mean()
@@ -248,6 +274,7 @@ impl Ctx<'_> {
         name: &str,
         seed: u64,
         split: &(Vec<SampleAt>, Vec<SampleAt>),
+        select: Option<Selection<'_, M>>,
         loss: impl Fn(&Self, &M, &[SampleAt], &Device, Option<&mut NoiseRng>) -> Tensor<1>,
     ) -> Result<M, LearnError> {
         let device = self.device.clone();
@@ -260,6 +287,7 @@ impl Ctx<'_> {
             &split.1,
             &device,
             &self.bar,
+            select,
             |m, at, dev, rng| loss(self, m, at, dev, rng),
         )?;
         self.curves.push(curve);
@@ -431,15 +459,28 @@ pub fn train_demonstrations(
         &mut init,
         &device,
     );
+    let plain = device.clone().inner();
+    let step = prepared.windows.1.len().div_ceil(SELECTION_WINDOWS).max(1);
+    let selection_windows: Vec<SampleAt> =
+        prepared.windows.1.iter().step_by(step).copied().collect();
+    // The as-run selection score: the joint-angle error, mean over joints (NaN: no windows).
+    let as_run = |m: &LstmNet| {
+        let e = as_run_error(&prepared, config, m, "", &selection_windows, &plain)?;
+        Ok(e.map_or(f64::NAN, |e| e.by_kind()[0].0))
+    };
+    let upper_select: Option<Selection<'_, LstmNet>> = match config.upper_selection {
+        UpperSelection::ValidationLoss => None,
+        UpperSelection::AsRun => Some(&as_run),
+    };
     let upper = ctx.run(
         upper,
         names::UPPER,
         seed(1),
         &prepared.windows,
+        upper_select,
         Ctx::lstm_loss,
     )?;
     networks.push(upper.valid().export(names::UPPER, &mut store)?);
-    let plain = device.clone().inner();
     let mut held_out = Vec::new();
     held_out.extend(held_out::lstm_error(
         &prepared,
@@ -453,7 +494,16 @@ pub fn train_demonstrations(
         &prepared,
         &upper.valid(),
         free_run_steps,
+        0.0,
         FREE_RUN_NAME,
+        &prepared.windows.1,
+        &plain,
+    )?);
+    held_out.extend(as_run_error(
+        &prepared,
+        config,
+        &upper.valid(),
+        &format!("{}{AS_RUN_SUFFIX}", names::UPPER),
         &prepared.windows.1,
         &plain,
     )?);
@@ -465,6 +515,7 @@ pub fn train_demonstrations(
         names::BASELINE_LOWER,
         seed(2),
         &prepared.target_steps,
+        None,
         Ctx::lower_loss,
     )?;
     networks.push(base.valid().export(names::BASELINE_LOWER, &mut store)?);
@@ -488,6 +539,7 @@ pub fn train_demonstrations(
             &name,
             seed(100 + k as u64),
             &prepared.primitive_samples[k],
+            None,
             Ctx::lower_loss,
         )?;
         networks.push(m.valid().export(&name, &mut store)?);
@@ -509,6 +561,7 @@ pub fn train_demonstrations(
         names::L_TO_F,
         seed(3),
         &prepared.all_steps,
+        None,
         Ctx::ltof_loss,
     )?;
     networks.push(ltof.valid().export(names::L_TO_F, &mut store)?);
@@ -538,6 +591,7 @@ pub fn train_demonstrations(
             names::LEARNING_UPPER,
             seed(4),
             &prepared.windows,
+            upper_select,
             |c, m, at, dev, rng| {
                 // Validation runs on the plain device: move the frozen primitives there too.
                 if dev.is_autodiff() {
@@ -554,6 +608,14 @@ pub fn train_demonstrations(
             &lu.valid(),
             n * d + prims.len(),
             names::LEARNING_UPPER,
+            &prepared.windows.1,
+            &plain,
+        )?);
+        held_out.extend(as_run_error(
+            &prepared,
+            config,
+            &lu.valid(),
+            &format!("{}{AS_RUN_SUFFIX}", names::LEARNING_UPPER),
             &prepared.windows.1,
             &plain,
         )?);
@@ -758,6 +820,7 @@ fn mean_curve(curves: &[Curve], prefix: &str) -> Option<Curve> {
         name: format!("primitives (mean of {})", sel.len()),
         train: avg(&|c| &c.train),
         validation,
+        selection: Vec::new(),
         best_epoch,
     })
 }

@@ -494,8 +494,11 @@ fn report_markdown(
          demonstrations (whole episodes never trained on), mean squared error in normalised \
          units, beside persistence (the present follower state as the prediction). A network \
          whose θ error is not below persistence's is not trained. The row `upper (free-run \
-         1 s)` feeds the upper LSTM its own predictions for a second at a time, as it runs in \
-         closed loop, beside standing still for that second.\n"
+         1 s)` feeds the upper LSTM its own predictions for a second at a time, beside \
+         standing still for that second; the rows `(as run)` run an upper LSTM the way it runs \
+         in closed loop (from each episode's first state on its own predictions, reading the \
+         follower only at the run anchors) beside standing still at the first state. With \
+         `upper_selection = \"as_run\"` that error also chose the kept training epoch.\n"
     );
     for (task, rows) in held_out {
         let _ = writeln!(
