@@ -7,6 +7,70 @@ use indicatif::{ProgressBar, ProgressStyle};
 use robot::Robot;
 use std::path::PathBuf;
 
+/// `hpm eval`'s flags.
+#[cfg(feature = "rig")]
+#[derive(clap::Args, Debug)]
+pub(crate) struct EvalArgs {
+    /// Robot description file.
+    #[arg(long, default_value = "robots/crane-x7.toml")]
+    robot: PathBuf,
+    /// Task file.
+    #[arg(long)]
+    task: PathBuf,
+    /// Task variant (execution objects); `none` keeps the demonstration objects.
+    #[arg(long, default_value = "execution")]
+    variant: String,
+    /// Model folder (`hpm train --out`).
+    #[arg(long)]
+    model: PathBuf,
+    /// Planner (`replay`: no model, the recorded leader replayed).
+    #[arg(long, default_value = "sampling", value_parser = host::setup::planner_parser())]
+    planner: learn::model::PlannerKind,
+    /// Trials.
+    #[arg(long, default_value_t = 20, value_parser = host::setup::count)]
+    trials: usize,
+    /// Seed of trial 0 (trial i uses seed + i).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Skip the 20 kHz FOC emulation (faster; the current loop is then not what runs).
+    #[arg(long)]
+    ideal_current_loop: bool,
+    /// JSON report path (default: <model>/eval-<task>-<planner>.json).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Also record every trial into this dataset folder (plot them with `hpm plot`).
+    #[arg(long)]
+    record: Option<PathBuf>,
+    #[command(flatten)]
+    sampling: crate::run_model::SamplingArgs,
+    /// How the virtual leader moves between model updates: `step` (the prediction at
+    /// once) or `ramp` (reached over the model period).
+    #[arg(long, default_value = "step")]
+    hold: host::command_ramp::Hold,
+}
+
+#[cfg(feature = "rig")]
+impl EvalArgs {
+    /// The job these flags ask for, and the report path (`--out`).
+    pub(crate) fn into_job(self) -> Result<(EvalJob, Option<PathBuf>)> {
+        let job = EvalJob {
+            robot: self.robot,
+            task: self.task,
+            variant: (self.variant != "none").then_some(self.variant),
+            model: self.model,
+            planner: self.planner,
+            trials: self.trials,
+            seed: self.seed,
+            ideal_current_loop: self.ideal_current_loop,
+            record: self.record,
+            sampling: self.sampling.config()?,
+            hold: self.hold,
+            bar: true,
+        };
+        Ok((job, self.out))
+    }
+}
+
 /// What `hpm eval` runs.
 #[cfg(feature = "rig")]
 pub(crate) struct EvalJob {

@@ -23,7 +23,7 @@ mod train;
 mod wiring;
 
 #[cfg(feature = "rig")]
-use eval::{eval, EvalJob};
+use eval::eval;
 use record::record_live;
 use status::{bench, status};
 use teleop::teleop;
@@ -171,44 +171,7 @@ enum Cmd {
     /// Closed-loop trials of a trained model on the emulated rig (lockstep), with the task's
     /// execution objects; prints the success rate and writes a JSON report.
     #[cfg(feature = "rig")]
-    Eval {
-        /// Robot description file.
-        #[arg(long, default_value = "robots/crane-x7.toml")]
-        robot: PathBuf,
-        /// Task file.
-        #[arg(long)]
-        task: PathBuf,
-        /// Task variant (execution objects); `none` keeps the demonstration objects.
-        #[arg(long, default_value = "execution")]
-        variant: String,
-        /// Model folder (`hpm train --out`).
-        #[arg(long)]
-        model: PathBuf,
-        /// Planner (`replay`: no model, the recorded leader replayed).
-        #[arg(long, default_value = "sampling", value_parser = host::setup::planner_parser())]
-        planner: learn::model::PlannerKind,
-        /// Trials.
-        #[arg(long, default_value_t = 20, value_parser = host::setup::count)]
-        trials: usize,
-        /// Seed of trial 0 (trial i uses seed + i).
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
-        /// Skip the 20 kHz FOC emulation (faster; the current loop is then not what runs).
-        #[arg(long)]
-        ideal_current_loop: bool,
-        /// JSON report path (default: <model>/eval-<task>-<planner>.json).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Also record every trial into this dataset folder (plot them with `hpm plot`).
-        #[arg(long)]
-        record: Option<PathBuf>,
-        #[command(flatten)]
-        sampling: run_model::SamplingArgs,
-        /// How the virtual leader moves between model updates: `step` (the prediction at
-        /// once) or `ramp` (reached over the model period).
-        #[arg(long, default_value = "step")]
-        hold: host::command_ramp::Hold,
-    },
+    Eval(eval::EvalArgs),
     /// The paper's experiment end to end on the emulated rig: record the demonstrations,
     /// train every model, evaluate the four planners on the two validation tasks, report.
     #[cfg(feature = "rig")]
@@ -317,35 +280,8 @@ fn main() -> Result<()> {
                     .map(|_| ())
             }
             #[cfg(feature = "rig")]
-            Cmd::Eval {
-                robot,
-                task,
-                variant,
-                model,
-                planner,
-                trials,
-                seed,
-                ideal_current_loop,
-                out,
-                record,
-                sampling,
-                hold,
-            } => {
-                let variant = (variant != "none").then_some(variant);
-                let job = EvalJob {
-                    robot,
-                    task,
-                    variant,
-                    model,
-                    planner,
-                    trials,
-                    seed,
-                    ideal_current_loop,
-                    record,
-                    sampling: sampling.config()?,
-                    hold,
-                    bar: true,
-                };
+            Cmd::Eval(args) => {
+                let (job, out) = args.into_job()?;
                 eval(&job, out).await.map(|_| ())
             }
             #[cfg(feature = "rig")]
