@@ -1,10 +1,9 @@
 //! `hpm eval`: closed-loop trials of a model on the emulated rig, with a JSON report.
 
-use crate::wiring::locate;
+use crate::wiring::{load_robot, locate};
 use anyhow::{Context, Result};
 use host::state::ArmLayout;
 use indicatif::{ProgressBar, ProgressStyle};
-use robot::Robot;
 use std::path::PathBuf;
 
 /// `hpm eval`'s flags.
@@ -96,9 +95,7 @@ pub(crate) async fn eval(
     job: &EvalJob,
     out: Option<PathBuf>,
 ) -> Result<(host::eval::EvalReport, host::eval::ProportionTrace)> {
-    let robot_path = locate(&job.robot);
-    let robot = Robot::load(&robot_path)
-        .with_context(|| format!("loading robot file {}", robot_path.display()))?;
+    let robot = load_robot(&job.robot)?;
     let task_path = locate(&job.task);
     let task = hil_mock::task::Task::load(&task_path)
         .with_context(|| format!("reading task file {}", task_path.display()))?;

@@ -7,7 +7,6 @@
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use host::wire;
-use robot::Robot;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
@@ -294,9 +293,7 @@ fn main() -> Result<()> {
 }
 
 fn protocol_info(robot: &Path, joints: usize, rate_hz: f64, baud: Option<u32>) -> Result<()> {
-    let robot_path = wiring::locate(robot);
-    let robot = Robot::load(&robot_path)
-        .with_context(|| format!("loading robot file {}", robot_path.display()))?;
+    let robot = wiring::load_robot(robot)?;
     let baud = host::setup::link_baud(&robot, baud);
     println!("protocol version {}", protocol::PROTOCOL_VERSION);
     println!("schema hash      {:#018x}", protocol::SCHEMA_HASH);

@@ -1,13 +1,12 @@
 //! `hpm record`: demonstrations recorded by teleoperation into a LeRobotDataset v3 folder.
 
-use crate::wiring::{ctrl_c_flag, locate, LiveSlot, RigSlot, Setup};
+use crate::wiring::{ctrl_c_flag, load_robot, locate, LiveSlot, RigSlot, Setup};
 use crate::RigArgs;
 use anyhow::{Context, Result};
 use host::bilateral::{Bilateral, EngageOptions};
 use host::state::ArmLayout;
 use host::task::TaskInfo;
 use indicatif::{ProgressBar, ProgressStyle};
-use robot::Robot;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
@@ -38,9 +37,7 @@ pub(crate) async fn record_live(
     let info = TaskInfo::load(&task_path)
         .with_context(|| format!("reading task file {}", task_path.display()))?;
     let seconds = duration.unwrap_or(info.duration);
-    let robot_path = locate(&args.robot);
-    let robot = Robot::load(&robot_path)
-        .with_context(|| format!("loading robot file {}", robot_path.display()))?;
+    let robot = load_robot(&args.robot)?;
     let layout = ArmLayout::of(&robot);
     let spec = host::record::spec_for(&robot, &layout.names);
     let mut writer = dataset::DatasetWriter::create_or_open(&out, &spec)

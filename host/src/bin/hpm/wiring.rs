@@ -32,6 +32,12 @@ pub(crate) fn locate(path: &Path) -> PathBuf {
     }
 }
 
+/// The robot file at `path` ([`locate`]d), with an error that names it.
+pub(crate) fn load_robot(path: &Path) -> Result<Robot> {
+    let path = locate(path);
+    Robot::load(&path).with_context(|| format!("loading robot file {}", path.display()))
+}
+
 /// The robot, its links (spawned), and the rig if some board is on it.
 pub(crate) struct Setup {
     pub(crate) robot: Robot,
@@ -79,8 +85,7 @@ impl Setup {
         observe_only: bool,
     ) -> Result<Setup> {
         let robot_path = locate(&args.robot);
-        let robot = Robot::load(&robot_path)
-            .with_context(|| format!("loading robot file {}", robot_path.display()))?;
+        let robot = load_robot(&robot_path)?;
         let leader = args.leader_ports.as_deref().map(parse_port_list);
         let follower = args.follower_ports.as_deref().map(parse_port_list);
         let ports = board_ports(
