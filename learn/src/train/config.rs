@@ -110,7 +110,6 @@ pub struct TrainConfig {
     pub validation_batches: usize,
     /// Also train the learning-based model (upper LSTM with proportion head).
     pub train_learning_based: bool,
-
     /// Train only on episodes whose recorded outcome is one of these (empty: every episode).
     pub outcomes: Vec<String>,
     /// Task the model is for (a dataset task name, e.g. `validation-two-object`). Its episodes
@@ -273,14 +272,7 @@ impl TrainConfig {
     /// The anchor period the upper LSTMs run with (see
     /// [`crate::model::manifest::upper_anchor_period`]).
     pub fn run_anchor(&self) -> usize {
-        crate::model::manifest::upper_anchor_period(
-            if self.rollout_steps > 1 {
-                self.rollout_steps
-            } else {
-                0
-            },
-            Some(self.run_anchor_steps),
-        )
+        crate::model::manifest::upper_anchor_period(self.rollout_steps, Some(self.run_anchor_steps))
     }
 
     /// The presets' names, as [`TrainConfig::preset`] takes them.

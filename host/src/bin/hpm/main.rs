@@ -293,8 +293,11 @@ fn main() -> Result<()> {
 }
 
 fn protocol_info(robot: &Path, joints: usize, rate_hz: f64, baud: Option<u32>) -> Result<()> {
-    let robot = wiring::load_robot(robot)?;
-    let baud = host::setup::link_baud(&robot, baud);
+    // The robot file is read only for its default baud.
+    let baud = match baud {
+        Some(b) => b,
+        None => wiring::load_robot(robot)?.link.baud,
+    };
     println!("protocol version {}", protocol::PROTOCOL_VERSION);
     println!("schema hash      {:#018x}", protocol::SCHEMA_HASH);
     let period = 1.0 / rate_hz;
