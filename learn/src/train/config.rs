@@ -70,8 +70,13 @@ pub struct TrainConfig {
     /// at the first step and every this many model steps after, in between they run on their
     /// own plan (manifest `upper_run_anchor`). 0: at the first step only.
     pub run_anchor_steps: usize,
-    /// How the kept epoch of each upper LSTM is chosen.
+    /// How the kept epoch of each upper LSTM is chosen (by [`UpperSelection::AsRun`],
+    /// training also goes on while the validation loss still falls).
     pub upper_selection: UpperSelection,
+    /// Every network is scored, kept and exported with its weights averaged (exponential
+    /// moving average) over about this many of its last training batches; 0: the raw weights
+    /// of the epoch's last batch.
+    pub weight_average_batches: usize,
     /// Fraction of each task's episodes held out for validation (whole episodes, see
     /// [`crate::prepare`]).
     pub validation_fraction: f64,
@@ -193,7 +198,17 @@ impl TrainConfig {
             // by the loss 7/0/0, as run 7/8/1; seed 3 as run 7/9/0; right-to-left seed 0 as
             // run 10/10/10. Started from the trained upper LSTM instead (a proportion head
             // added at zero), the learning-based one lost its plan within an epoch: 0 and 0.
+            // Training stops only once neither that score nor the validation loss improved for
+            // `patience` epochs: an early epoch can score well by luck, and stopping on the
+            // score alone ended training seed 5 at epoch 15 with epoch 2 kept (as-run θ 1.51,
+            // worse than standing still: 0/0/0); run on, it kept epoch 47 (0.097): 10/10/0.
             upper_selection: UpperSelection::AsRun,
+            // Averaged over the last 50 batches, the upper LSTM's as-run score stops swinging
+            // but its best is worse than the raw weights' best, and the plan no longer reaches
+            // the second object: two-object baseline/sampling 0/0 and 0/1 (training seeds 4,
+            // 5; raw weights 5/6 and 10/10). The learning-based model gained on seed 4 (7 and
+            // 9 of 10 against 0) but not on 5 (0). Same dataset and trials as above.
+            weight_average_batches: 0,
             validation_fraction: 0.2,
             primitives_per_demo: 10,
             segment_jitter: 0.1,

@@ -1,7 +1,8 @@
-//! One network's training loop: Adam, seeded shuffles, validation each epoch, early stopping
-//! on the validation loss or on a caller's selection score (the best model is kept), a
-//! progress bar with the losses.
+//! One network's training loop: Adam, seeded shuffles, optional weight averaging, validation
+//! each epoch, the kept epoch chosen by the validation loss or by a caller's selection score,
+//! early stopping, a progress bar with the losses.
 
+use super::average::WeightAverage;
 use super::config::TrainConfig;
 use crate::error::LearnError;
 use crate::prepare::SampleAt;
@@ -47,7 +48,8 @@ pub fn shuffle<T>(v: &mut [T], rng: &mut impl Rng) {
 
 /// Trains `model` with `loss(model, batch, device, noise)`; `noise` is `Some` in training
 /// mode. Returns the model with the best validation loss, or with the best `select` score
-/// when there is one and validation data.
+/// when there is one and validation data; then training stops only once neither the score
+/// nor the validation loss improved for `patience` epochs.
 #[allow(clippy::too_many_arguments)]
 pub fn fit<M, F>(
     mut model: M,
@@ -83,9 +85,13 @@ where
         selection: Vec::new(),
         best_epoch: 0,
     };
+    let mut average = WeightAverage::new(cfg.weight_average_batches);
     let mut best = (f64::INFINITY, model.clone());
     let mut cursor = order.len();
     let mut since_best = 0;
+    // Lowest validation loss so far: with a selection score, training also goes on while this
+    // still falls (the score is noisy; an early lucky epoch must not end training).
+    let mut best_loss = f64::INFINITY;
     // An epoch is at most one pass over the training samples (whole-episode LSTM windows
     // are few but long).
     let batches_per_epoch = cfg.batches_per_epoch.min(order.len().div_ceil(bs)).max(1);
@@ -117,13 +123,16 @@ where
             sum += value;
             let grads = GradientsParams::from_grads(l.backward(), &model);
             model = optim.step(cfg.learning_rate, model, grads);
+            average.update(&model);
             bar.inc(1);
         }
         let train_loss = sum / batches_per_epoch as f64;
+        // What is scored and kept: the averaged weights (the raw ones without averaging).
+        let kept = average.apply(model.clone());
         let (val_loss, selected) = if val.is_empty() {
             (f64::NAN, None)
         } else {
-            let m = model.valid();
+            let m = kept.valid();
             let mut total = 0.0;
             let mut count = 0;
             for chunk in val.chunks(bs) {
@@ -148,9 +157,13 @@ where
             Some(v) => format!("{name} loss {train_loss:.4} val {val_loss:.4} select {v:.4}"),
             None => format!("{name} loss {train_loss:.4} val {val_loss:.4}"),
         });
+        let loss_fell = selected.is_some() && val_loss < best_loss;
+        best_loss = best_loss.min(val_loss);
         if score < best.0 {
-            best = (score, model.clone());
+            best = (score, kept);
             curve.best_epoch = epoch;
+            since_best = 0;
+        } else if loss_fell {
             since_best = 0;
         } else {
             since_best += 1;
@@ -176,15 +189,22 @@ mod tests {
     use crate::train::nets::{matrix, Init, MlpNet};
     use std::cell::Cell;
 
-    /// A 1→1 MLP fitted to y = 2 (loss falls every epoch) with `select` in place of the loss.
-    fn run(select: Option<Selection<'_, MlpNet>>, cfg: &TrainConfig) -> Curve {
+    /// A 1→1 MLP fitted to y = 2 with `select` in place of the loss; `target` 2 makes the loss
+    /// fall every epoch, `None` makes it constant (`0 · output + 1`).
+    fn run(select: Option<Selection<'_, MlpNet>>, cfg: &TrainConfig, target: Option<f32>) -> Curve {
         let device = Device::flex().autodiff();
         let model = MlpNet::new(&[1, 1], &mut Init::new(3), &device);
         let samples: Vec<SampleAt> = (0..8).map(|k| (0, k)).collect();
         let loss = |m: &MlpNet, at: &[SampleAt], dev: &Device, _: Option<&mut NoiseRng>| {
             let x = matrix(vec![1.0; at.len()], at.len(), 1, dev);
-            let y = matrix(vec![2.0; at.len()], at.len(), 1, dev);
-            (m.forward(x, Activation::Relu) - y).powi_scalar(2).mean()
+            let out = m.forward(x, Activation::Relu);
+            match target {
+                Some(t) => {
+                    let y = matrix(vec![t; at.len()], at.len(), 1, dev);
+                    (out - y).powi_scalar(2).mean()
+                }
+                None => (out.mul_scalar(0.0).add_scalar(1.0)).mean(),
+            }
         };
         let bar = ProgressBar::hidden();
         let (_, curve) = fit(
@@ -195,7 +215,7 @@ mod tests {
     }
 
     #[test]
-    fn a_selection_score_chooses_the_kept_epoch_and_stops_training() {
+    fn a_selection_score_chooses_the_kept_epoch_and_stops_training_once_the_loss_stalls() {
         let cfg = TrainConfig {
             batch_size: 4,
             batches_per_epoch: 2,
@@ -205,19 +225,27 @@ mod tests {
             ..TrainConfig::quick()
         };
         // The loss alone keeps the last epoch (it falls every epoch) and runs them all.
-        let by_loss = run(None, &cfg);
+        let by_loss = run(None, &cfg, Some(2.0));
         assert_eq!(by_loss.train.len(), 20);
+        assert_eq!(by_loss.best_epoch, 19);
         assert!(by_loss.selection.is_empty());
-        // A score best at the third epoch and worse after keeps that one and stops 3 later.
+        // A score best at the third epoch and worse after keeps that one ...
+        let scores = [5.0, 4.0, 1.0, 2.0, 3.0, 3.0];
         let epoch = Cell::new(0usize);
         let score = |_: &MlpNet| {
             let e = epoch.get();
             epoch.set(e + 1);
-            Ok([5.0, 4.0, 1.0, 2.0, 3.0, 3.0, 0.5][e.min(6)])
+            Ok(*scores.get(e).unwrap_or(&3.0))
         };
-        let chosen = run(Some(&score), &cfg);
-        assert_eq!(chosen.best_epoch, 2);
-        assert_eq!(chosen.train.len(), 6);
-        assert_eq!(chosen.selection, vec![5.0, 4.0, 1.0, 2.0, 3.0, 3.0]);
+        // ... and, with a loss that no longer falls, stops 3 epochs later;
+        let stalled = run(Some(&score), &cfg, None);
+        assert_eq!(stalled.best_epoch, 2);
+        assert_eq!(stalled.train.len(), 6);
+        assert_eq!(stalled.selection, scores.to_vec());
+        // while the loss still falls, training goes on (an early lucky score does not end it).
+        epoch.set(0);
+        let falling = run(Some(&score), &cfg, Some(2.0));
+        assert_eq!(falling.best_epoch, 2);
+        assert_eq!(falling.train.len(), 20);
     }
 }

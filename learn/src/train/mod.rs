@@ -11,6 +11,7 @@
 //! `L(k+1)`); the L-to-F MLP `[F(k), L(k+1)] → F(k+1)`; the learning-based upper LSTM with a
 //! softmax proportion head over the frozen primitives in the loop.
 
+pub mod average;
 pub mod config;
 pub mod fit;
 pub mod held_out;
