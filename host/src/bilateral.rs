@@ -4,10 +4,10 @@
 use crate::coupling::{Coupling, Phase};
 use crate::error::HostError;
 use crate::link::ArmSide;
-use crate::pair::{Deadline, LinkNote, PairLinks};
+use crate::pair::{Deadline, PairLinks};
 use protocol::{ArmMode, Mode};
 use std::time::{Duration, Instant};
-use tracing::{info, warn};
+use tracing::info;
 
 /// Limits of the safe start, on the boards' clock ([`Deadline`]: wall time on hardware,
 /// board ticks on a lockstep rig).
@@ -53,27 +53,20 @@ impl Bilateral {
     }
 
     /// One servo cycle: waits for telemetry, checks the boards, relays. A fault, a board
-    /// out of its mode, or a link lost while armed stops both arms and is returned.
+    /// out of its mode, a link lost (a board reset, its transport gone, or
+    /// [`crate::pair::LinkOptions::missed_cycles_limit`] servo cycles missed in a row) or
+    /// every board silent while armed stops both arms and is returned.
     pub async fn cycle(&mut self) -> Result<(), HostError> {
         self.step(true).await
     }
 
     /// [`Bilateral::cycle`]; with `send` false it only takes telemetry (before arming).
     async fn step(&mut self, send: bool) -> Result<(), HostError> {
-        let notes = self.links.next_cycle().await?;
-        for note in notes {
-            match note {
-                LinkNote::Lost { arm, board, reason } => {
-                    warn!(%arm, board, "link lost: {reason}");
-                    if self.armed {
-                        self.halt();
-                        return Err(HostError::LostWhileArmed { arm, board, reason });
-                    }
-                }
-                LinkNote::Reconnected { arm, board } => {
-                    info!(%arm, board, "link back, board Stopped")
-                }
+        if let Err(e) = self.links.control_cycle(self.armed).await {
+            if self.armed {
+                self.halt();
             }
+            return Err(e);
         }
         if self.armed {
             let check = self.links.fault().or_else(|| {

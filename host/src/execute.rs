@@ -12,7 +12,7 @@ use crate::command_ramp::{CommandRamp, Hold};
 use crate::coupling::{Coupling, Phase};
 use crate::error::HostError;
 use crate::link::ArmSide;
-use crate::pair::{Deadline, LinkNote, PairLinks};
+use crate::pair::{Deadline, PairLinks};
 use crate::planner_thread::{PlannerThread, ThreadCounters};
 use crate::reference_limit::ReferenceLimit;
 use crate::state::ArmState;
@@ -184,8 +184,9 @@ impl Executor {
 
     /// One servo cycle: waits for telemetry, checks the follower, runs the planner when
     /// `plan` is set and a model period has passed, and sends the follower its command. A
-    /// fault, a follower board out of its mode, or a link lost while armed stops every board
-    /// and is returned.
+    /// fault, a follower board out of its mode, a link lost (reset, transport, or too many
+    /// servo cycles missed in a row) or every board silent while armed stops every board and
+    /// is returned.
     pub async fn cycle(&mut self, plan: bool) -> Result<(), HostError> {
         self.step(plan, true).await
     }
@@ -193,14 +194,11 @@ impl Executor {
     /// [`Executor::cycle`]; with `send` false the cycle only takes telemetry (the safe start
     /// before the follower is armed).
     async fn step(&mut self, plan: bool, send: bool) -> Result<(), HostError> {
-        for note in self.links.next_cycle().await? {
-            if let LinkNote::Lost { arm, board, reason } = note {
-                warn!(%arm, board, "link lost: {reason}");
-                if self.armed {
-                    self.halt();
-                    return Err(HostError::LostWhileArmed { arm, board, reason });
-                }
+        if let Err(e) = self.links.control_cycle(self.armed).await {
+            if self.armed {
+                self.halt();
             }
+            return Err(e);
         }
         if self.armed {
             let check = self.links.fault().or_else(|| {

@@ -2,6 +2,16 @@
 //! cycle on top — wait until every board has sent fresh telemetry (or the deadline passes),
 //! hand the assembled arm states to the caller, send its commands, and account the cycle's
 //! timing (lateness of the commands, late cycles, board ticks missed).
+//!
+//! Missed cycles. The host keeps a servo clock of its own: the ticks the boards' telemetry
+//! ran (the furthest board's; each board is aligned to it when it first reports). A board
+//! whose telemetry is missing when a cycle closes by its deadline while this clock ran
+//! [`LinkOptions::missed_cycles_limit`] servo cycles past the last cycle it was in (on a
+//! lockstep rig a cycle is a tick: exactly that many cycles missed) is reported lost
+//! ([`LinkNote::Lost`]; an armed session stops both arms on it), once per silence; when it
+//! is heard from again it is sent Stop (not in an observe-only session). The clock is the boards' own, so a lockstep rig (it
+//! waits for the host: no cycle closes with a board missing unless the rig drops frames on
+//! purpose) and a slow host are judged the same as a wall-clock rig or hardware.
 
 use crate::error::HostError;
 use crate::link::{
@@ -15,7 +25,7 @@ use std::sync::atomic::AtomicU64;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::sync::mpsc;
-use tracing::warn;
+use tracing::{info, warn};
 
 /// Which clock the boards' time runs on, and so which clock the host judges them by.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -56,6 +66,10 @@ pub struct LinkOptions {
     /// Observe-only session (`hpm status`): a board found latched or energised at first
     /// contact is left as found ([`crate::link::board`]); reconnects Stop it regardless.
     pub leave_as_found: bool,
+    /// Servo cycles in a row a board may miss (no telemetry while the other boards ran on)
+    /// before it counts as lost; the robot file's `[link] missed_cycles_limit`
+    /// ([`robot::Robot::missed_cycles_limit`]).
+    pub missed_cycles_limit: u32,
 }
 
 impl LinkOptions {
@@ -72,6 +86,21 @@ impl LinkOptions {
             clock: LinkClock::RealTime,
             servo_hz,
             leave_as_found: false,
+            missed_cycles_limit: robot::LinkSettings::default_missed_cycles(servo_hz, 1),
+        }
+    }
+
+    /// The options for `robot` on `clock`: [`LinkOptions::for_rate`] or
+    /// [`LinkOptions::lockstep`] at its servo rate, with its missed-cycles limit.
+    pub fn for_robot(robot: &robot::Robot, clock: LinkClock) -> LinkOptions {
+        let hz = robot.boards.servo_hz;
+        let options = match clock {
+            LinkClock::RealTime => LinkOptions::for_rate(hz),
+            LinkClock::Lockstep => LinkOptions::lockstep(hz),
+        };
+        LinkOptions {
+            missed_cycles_limit: robot.missed_cycles_limit(),
+            ..options
         }
     }
 
@@ -162,6 +191,14 @@ pub struct BoardStatus {
     /// Left as found by an observe-only session (not Stopped, not configured).
     pub left_as_found: bool,
     fresh: bool,
+    /// Servo ticks its telemetry ran, on the host's servo clock (aligned to it at the
+    /// board's first frame of a session).
+    ticks_run: u64,
+    /// The host's servo clock when the last cycle it sent fresh telemetry in closed (or at
+    /// its Ready): its missed cycles are counted from there.
+    heard_at: u64,
+    /// Reported lost for missed cycles, not heard from since.
+    silence_noted: bool,
 }
 
 impl BoardStatus {
@@ -174,7 +211,9 @@ impl BoardStatus {
 /// Something that happened to a link during a cycle.
 #[derive(Debug, Clone, PartialEq)]
 pub enum LinkNote {
-    /// The board reset or its transport was lost (the task reconnects).
+    /// The board reset or its transport was lost (the task reconnects), or it missed
+    /// [`LinkOptions::missed_cycles_limit`] servo cycles in a row (its task keeps listening;
+    /// when it is heard from again it is sent Stop).
     Lost {
         /// Arm.
         arm: ArmSide,
@@ -248,6 +287,8 @@ pub struct PairLinks {
     cycle_start: Option<Instant>,
     last_arrival: Option<Instant>,
     notes: Vec<LinkNote>,
+    /// The host's servo clock: the furthest board's ticks run, servo ticks.
+    clock: u64,
 }
 
 impl PairLinks {
@@ -294,6 +335,9 @@ impl PairLinks {
                 found: None,
                 left_as_found: false,
                 fresh: false,
+                ticks_run: 0,
+                heard_at: 0,
+                silence_noted: false,
             });
         }
         let j = layout.joints();
@@ -309,6 +353,7 @@ impl PairLinks {
             cycle_start: None,
             last_arrival: None,
             notes: Vec::new(),
+            clock: 0,
         }
     }
 
@@ -390,6 +435,7 @@ impl PairLinks {
                 found,
                 left_as_found,
             } => {
+                let clock = self.clock;
                 if let Some(s) = self.find(arm, board) {
                     s.info = Some(info);
                     s.found = found;
@@ -397,6 +443,8 @@ impl PairLinks {
                     s.ready = true;
                     s.telemetry = None;
                     s.fresh = false;
+                    s.heard_at = clock;
+                    s.silence_noted = false;
                 }
                 if reconnect {
                     self.notes.push(LinkNote::Reconnected { arm, board });
@@ -423,7 +471,33 @@ impl PairLinks {
                     }
                 }
                 let s = &mut self.status[slot];
+                match s
+                    .telemetry
+                    .as_ref()
+                    .map(|t| telemetry.tick.wrapping_sub(t.tick))
+                {
+                    // Ticks run since its last frame (a tick that went back is a reset,
+                    // which its task reports before any such frame).
+                    Some(d) if d <= u32::MAX / 2 => s.ticks_run += u64::from(d),
+                    Some(_) => {}
+                    // First frame of a session: aligned to the clock.
+                    None => s.ticks_run = s.ticks_run.max(self.clock),
+                }
+                self.clock = self.clock.max(s.ticks_run);
                 s.telemetry = Some(telemetry);
+                if std::mem::take(&mut s.silence_noted) && !self.options.leave_as_found {
+                    // Declared lost, so whatever it did meanwhile must stop; only an
+                    // explicit Arm energises it again. (An observe-only session changes
+                    // nothing.)
+                    info!(%arm, board, "heard from again after missing cycles; sending Stop");
+                    if let Some(h) = self
+                        .handles
+                        .iter()
+                        .find(|h| h.arm == arm && h.board_id == board)
+                    {
+                        h.request(BoardRequest::Stop);
+                    }
+                }
                 if !s.fresh {
                     s.fresh = true;
                     self.cycle_start.get_or_insert(at);
@@ -511,9 +585,7 @@ impl PairLinks {
                 Ok(None) => return Err(HostError::Silent(self.options.silence_timeout)),
                 Err(_) if self.cycle_start.is_some() => {
                     self.timing.incomplete += 1;
-                    for s in self.status.iter_mut().filter(|s| s.ready && !s.fresh) {
-                        s.missed_cycles += 1;
-                    }
+                    self.note_missing();
                     break;
                 }
                 Err(_) => {
@@ -526,6 +598,51 @@ impl PairLinks {
             }
         }
         Ok(std::mem::take(&mut self.notes))
+    }
+
+    /// [`PairLinks::next_cycle`] for a control loop: logs what happened to the links and,
+    /// when `armed`, returns the first link lost as [`HostError::LostWhileArmed`] (as it
+    /// returns an error of the links); the caller stops the arms on either.
+    pub async fn control_cycle(&mut self, armed: bool) -> Result<(), HostError> {
+        for note in self.next_cycle().await? {
+            match note {
+                LinkNote::Lost { arm, board, reason } => {
+                    warn!(%arm, board, "link lost: {reason}");
+                    if armed {
+                        return Err(HostError::LostWhileArmed { arm, board, reason });
+                    }
+                }
+                LinkNote::Reconnected { arm, board } => {
+                    info!(%arm, board, "link back, board Stopped")
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// At a cycle closed by its deadline: counts the cycle against every ready board that
+    /// sent nothing fresh, and reports each one the servo clock ran
+    /// [`LinkOptions::missed_cycles_limit`] cycles past its last frame as lost (once).
+    fn note_missing(&mut self) {
+        let limit = u64::from(self.options.missed_cycles_limit.max(1));
+        let hz = f64::from(self.options.servo_hz.max(1));
+        for s in self.status.iter_mut().filter(|s| s.ready && !s.fresh) {
+            s.missed_cycles += 1;
+            let silent = self.clock.saturating_sub(s.heard_at);
+            if silent >= limit && !s.silence_noted {
+                s.silence_noted = true;
+                self.notes.push(LinkNote::Lost {
+                    arm: s.arm,
+                    board: s.board,
+                    reason: format!(
+                        "no telemetry for {silent} servo cycles in a row ({:.1} ms at {hz} Hz) \
+                         while the other boards ran on; the limit is {limit} \
+                         ([link] missed_cycles_limit)",
+                        silent as f64 * 1e3 / hz
+                    ),
+                });
+            }
+        }
     }
 
     /// Takes link events until `done` holds (checked after every event) or `limit` (wall)
@@ -581,6 +698,9 @@ impl PairLinks {
         }
         self.timing.cycles += 1;
         for s in &mut self.status {
+            if s.fresh {
+                s.heard_at = self.clock;
+            }
             s.fresh = false;
         }
     }

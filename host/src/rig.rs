@@ -44,6 +44,26 @@ impl InProcessRig {
     }
 
     fn start(rig: Rig) -> Result<InProcessRig, RigError> {
+        InProcessRig::from_rig(rig, false)
+    }
+
+    /// Starts a built rig; with `ptys` every board is behind a pty (reached as a serial
+    /// device, as the `hil-mock` binary offers them), else an in-process stream. Either way
+    /// [`InProcessRig::take`] hands out each board's connector.
+    pub fn from_rig(rig: Rig, ptys: bool) -> Result<InProcessRig, RigError> {
+        if ptys {
+            let handle = rig.spawn_ptys()?;
+            // A pty ignores the baud rate; the boards' own is as good as any.
+            let connectors = handle
+                .ptys()
+                .iter()
+                .map(|p| {
+                    let c = Connector::from_port(&p.path, robot::LinkSettings::DEFAULT_BAUD);
+                    ((arm_of(p.arm), p.board_id), c)
+                })
+                .collect();
+            return Ok(InProcessRig { handle, connectors });
+        }
         let mut handle = rig.spawn_in_process()?;
         let mut connectors = HashMap::new();
         for port in handle.ports() {
@@ -63,20 +83,17 @@ impl InProcessRig {
     }
 
     /// Builds and starts a rig of `robot` doing `task` with every board behind a pty; the
-    /// boards are then reached as serial devices ([`InProcessRig::pty_paths`]).
+    /// boards are then reached as serial devices ([`InProcessRig::pty_paths`], or their
+    /// connectors from [`InProcessRig::take`]).
     pub fn spawn_ptys(
         robot: &Path,
         task: &Path,
         options: RigOptions,
     ) -> Result<InProcessRig, RigError> {
-        let handle = Rig::load(robot, task, options)?.spawn_ptys()?;
-        Ok(InProcessRig {
-            handle,
-            connectors: HashMap::new(),
-        })
+        InProcessRig::from_rig(Rig::load(robot, task, options)?, true)
     }
 
-    /// The pty paths of `arm`'s boards, in board-id order (empty for an in-process rig).
+    /// The pty paths of `arm`'s boards, in board-id order (empty for in-process streams).
     pub fn pty_paths(&self, arm: ArmSide) -> Vec<String> {
         let mut p: Vec<(u8, String)> = self
             .handle
@@ -131,14 +148,18 @@ pub fn rig_links_with(
     rig: &mut InProcessRig,
     adjust: impl FnOnce(&mut crate::pair::LinkOptions),
 ) -> Result<crate::pair::PairLinks, crate::setup::SetupError> {
-    let ports =
-        crate::setup::board_ports(robot, &[ArmSide::Leader, ArmSide::Follower], None, None)?;
+    let ports = crate::setup::board_ports(
+        robot,
+        &[ArmSide::Leader, ArmSide::Follower],
+        crate::setup::Placement::Rig,
+    )?;
     let conns =
         crate::setup::connectors(ports, robot.link.baud, |arm, board| rig.take(arm, board))?;
     let rig_options = rig.handle.options();
+    use crate::pair::{LinkClock, LinkOptions};
     let mut options = match rig_options.clock {
         Clock::Lockstep => {
-            let mut o = crate::pair::LinkOptions::lockstep(robot.boards.servo_hz);
+            let mut o = LinkOptions::for_robot(robot, LinkClock::Lockstep);
             if !rig_options.link_faults.is_none() {
                 // Frames the rig drops or corrupts on purpose never come: the only wall-clock
                 // verdict left on a lockstep rig closes such a cycle.
@@ -146,7 +167,7 @@ pub fn rig_links_with(
             }
             o
         }
-        Clock::RealTime => crate::pair::LinkOptions::for_rate(robot.boards.servo_hz),
+        Clock::RealTime => LinkOptions::for_robot(robot, LinkClock::RealTime),
     };
     adjust(&mut options);
     Ok(crate::pair::PairLinks::spawn(

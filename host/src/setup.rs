@@ -1,9 +1,11 @@
 //! From the robot description to connectors: which board of which arm is reached where.
 //!
-//! Each board's port comes from the robot file (`{arm}` expanded per arm) or from a
-//! `--leader-ports` / `--follower-ports` override (one port per board, in board-id order).
-//! The port `rig` means the in-process emulated rig; `tcp:HOST:PORT` a TCP socket; anything
-//! else a serial device.
+//! Each board's port comes from the robot file (a joint's `port`, else `[link] port`;
+//! `{arm}` expanded per arm) or from a `--leader-ports` / `--follower-ports` override (one
+//! port per board, in board-id order); a board with neither is an error naming the file and
+//! the field, never a silent emulator. `hpm --rig` ([`Placement::Rig`]) puts every board on
+//! the in-process emulated rig. The port `rig` means that rig; `tcp:HOST:PORT` a TCP
+//! socket; anything else a serial device.
 
 use crate::link::{ArmSide, Connector};
 use protocol::BoardConfig;
@@ -34,6 +36,23 @@ pub enum SetupError {
         file: String,
         /// Board ids.
         ids: String,
+    },
+    /// A board has no port (neither its joints' `port` nor `[link] port` in the robot file,
+    /// nor an override) and the run is not on the emulated rig.
+    #[error(
+        "{file}: {field} is not set ({arm} board {board}; no [link] port either): name the \
+         board's serial port there or with --{arm}-ports, or run on the emulated rig with \
+         --rig (or port = \"rig\" in the robot file)"
+    )]
+    NoPort {
+        /// Which arm.
+        arm: ArmSide,
+        /// Board id.
+        board: u8,
+        /// Robot file.
+        file: String,
+        /// The field that would give the port, e.g. `joints[0].port`.
+        field: String,
     },
     /// Some board is on the in-process rig, but this build or this run has none.
     #[error("{arm} board {board} is on port \"rig\" but no in-process rig is available ({why}); give --{arm}-ports")]
@@ -67,20 +86,47 @@ impl BoardPort {
     }
 }
 
-/// Every board of `arms`, with its port.
+/// Where the boards of a run are: every one on the in-process emulated rig, or each on its
+/// port (the robot file's, or one of the overrides).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Placement<'a> {
+    /// Every board on the in-process emulated rig (`hpm --rig`), whatever the file says.
+    Rig,
+    /// Each board on the port the overrides give (`--leader-ports` / `--follower-ports`,
+    /// one per board in board-id order), else the robot file's; a board with neither is
+    /// refused ([`SetupError::NoPort`]).
+    Ports {
+        /// Leader ports, if overridden.
+        leader: Option<&'a [String]>,
+        /// Follower ports, if overridden.
+        follower: Option<&'a [String]>,
+    },
+}
+
+impl Placement<'_> {
+    /// The robot file's ports, no overrides.
+    pub const FILE: Placement<'static> = Placement::Ports {
+        leader: None,
+        follower: None,
+    };
+}
+
+/// Every board of `arms`, with its port as `placement` says.
 pub fn board_ports(
     robot: &Robot,
     arms: &[ArmSide],
-    leader_ports: Option<&[String]>,
-    follower_ports: Option<&[String]>,
+    placement: Placement<'_>,
 ) -> Result<Vec<BoardPort>, SetupError> {
     let boards = robot.boards();
     let configs = robot.board_configs();
     let mut out = Vec::new();
     for &arm in arms {
-        let overrides = match arm {
-            ArmSide::Leader => leader_ports,
-            ArmSide::Follower => follower_ports,
+        let overrides = match placement {
+            Placement::Rig => None,
+            Placement::Ports { leader, follower } => match arm {
+                ArmSide::Leader => leader,
+                ArmSide::Follower => follower,
+            },
         };
         if let Some(list) = overrides {
             if list.len() != boards.len() {
@@ -98,9 +144,15 @@ pub fn board_ports(
             }
         }
         for (i, b) in boards.iter().enumerate() {
-            let port = match overrides {
-                Some(list) => list[i].clone(),
-                None => b.port_for(arm.name()),
+            let port = match (placement, overrides) {
+                (Placement::Rig, _) => robot::RIG_PORT.to_string(),
+                (_, Some(list)) => list[i].clone(),
+                (_, None) => b.port_for(arm.name()).ok_or_else(|| SetupError::NoPort {
+                    arm,
+                    board: b.id,
+                    file: robot.source.clone(),
+                    field: b.port_field(),
+                })?,
             };
             let config = configs
                 .iter()
@@ -199,4 +251,88 @@ pub fn planner_parser() -> impl clap::builder::TypedValueParser<Value = learn::m
 /// ([`learn::train::TrainConfig::PRESETS`]), listed in `--help`.
 pub fn preset_parser() -> clap::builder::PossibleValuesParser {
     clap::builder::PossibleValuesParser::new(learn::train::TrainConfig::PRESETS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn shipped() -> Robot {
+        Robot::load(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../robots/crane-x7.toml"
+        ))
+        .unwrap()
+    }
+
+    const BOTH: [ArmSide; 2] = [ArmSide::Leader, ArmSide::Follower];
+
+    #[test]
+    fn a_board_without_a_port_is_refused_naming_the_field_not_put_on_the_rig() {
+        let robot = shipped();
+        let e = board_ports(&robot, &BOTH, Placement::FILE).unwrap_err();
+        let msg = e.to_string();
+        println!("{msg}");
+        assert!(
+            matches!(&e, SetupError::NoPort { arm: ArmSide::Leader, board: 1, field, .. } if field == "joints[0].port"),
+            "{e:?}"
+        );
+        assert!(
+            msg.contains("crane-x7.toml: joints[0].port is not set"),
+            "{msg}"
+        );
+        assert!(
+            msg.contains("--leader-ports") && msg.contains("--rig"),
+            "{msg}"
+        );
+        // Overriding one arm is not enough: the other arm's boards still have no port.
+        let ports: Vec<String> = (1..=7).map(|i| format!("/dev/hpm-{i}")).collect();
+        let e = board_ports(
+            &robot,
+            &BOTH,
+            Placement::Ports {
+                leader: Some(&ports),
+                follower: None,
+            },
+        )
+        .unwrap_err();
+        assert!(
+            matches!(
+                e,
+                SetupError::NoPort {
+                    arm: ArmSide::Follower,
+                    ..
+                }
+            ),
+            "{e:?}"
+        );
+        let all = board_ports(
+            &robot,
+            &BOTH,
+            Placement::Ports {
+                leader: Some(&ports),
+                follower: Some(&ports),
+            },
+        )
+        .unwrap();
+        assert!(all.iter().all(|p| !p.is_rig()) && all.len() == 14);
+    }
+
+    #[test]
+    fn the_rig_is_chosen_by_placement_or_by_the_file() {
+        let mut robot = shipped();
+        let ports = board_ports(&robot, &BOTH, Placement::Rig).unwrap();
+        assert_eq!(ports.len(), 14);
+        assert!(ports.iter().all(BoardPort::is_rig));
+        // A file that says so: `[link] port = "rig"`.
+        robot.link.port = Some(robot::RIG_PORT.into());
+        let ports = board_ports(&robot, &BOTH, Placement::FILE).unwrap();
+        assert!(ports.iter().all(BoardPort::is_rig));
+        // --rig wins over hardware ports in the file.
+        robot.link.port = Some("/dev/ttyACM-{arm}".into());
+        let ports = board_ports(&robot, &[ArmSide::Follower], Placement::FILE).unwrap();
+        assert_eq!(ports[0].port, "/dev/ttyACM-follower");
+        let ports = board_ports(&robot, &[ArmSide::Follower], Placement::Rig).unwrap();
+        assert!(ports.iter().all(BoardPort::is_rig));
+    }
 }

@@ -3,7 +3,8 @@
 //! 1, a count (episodes, trials, demonstrations, seeds, jobs, joints) below 1, and a planner
 //! or preset that does not exist, are refused by `hpm` with an error naming the flag and the
 //! value, exit status 2 (usage), and no panic; `--baud` defaults to the robot file's
-//! `[link] baud`; `--help` lists the planners and presets.
+//! `[link] baud`; `--help` lists the planners and presets; without `--rig` (or ports) no
+//! command silently runs on the emulated rig.
 
 use std::process::{Command, Output};
 
@@ -134,7 +135,7 @@ fn help_lists_the_planners_and_presets() {
 
 #[test]
 fn teleop_refuses_a_task_file_it_cannot_read() {
-    let out = hpm(&["teleop", "--task", "tasks/no-such-task.toml"]);
+    let out = hpm(&["teleop", "--rig", "--task", "tasks/no-such-task.toml"]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(
@@ -142,4 +143,52 @@ fn teleop_refuses_a_task_file_it_cannot_read() {
         "{err}"
     );
     assert!(!err.contains("panicked"), "{err}");
+}
+
+/// The emulated rig is an explicit choice: the shipped robot file names no port, so a command
+/// that reaches boards without `--rig` (or ports) is refused naming the file's field, before
+/// anything connects; `--rig` with ports is a usage error; an option of the in-process rig on
+/// a run with no board on it is refused by name.
+#[test]
+fn no_silent_emulator() {
+    for cmd in ["teleop", "status", "bench-link"] {
+        let out = hpm(&[cmd]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        println!("hpm {cmd}: {}", err.lines().last().unwrap_or(""));
+        assert_eq!(out.status.code(), Some(1), "hpm {cmd}: {err}");
+        assert!(
+            err.contains("robots/crane-x7.toml: joints[0].port is not set")
+                && err.contains("--leader-ports")
+                && err.contains("--rig"),
+            "hpm {cmd}: {err}"
+        );
+        assert!(!err.contains("panicked"), "hpm {cmd}: {err}");
+    }
+    let out = hpm(&["teleop", "--rig", "--leader-ports", "rig"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("--rig") && err.contains("--leader-ports"),
+        "{err}"
+    );
+    let ports = ["/dev/hpm-no-such-board"; 7].join(",");
+    for flag in ["--realtime", "--ideal-current-loop"] {
+        let out = hpm(&[
+            "teleop",
+            "--leader-ports",
+            &ports,
+            "--follower-ports",
+            &ports,
+            flag,
+        ]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        println!("hpm teleop … {flag}: {}", err.lines().last().unwrap_or(""));
+        assert_eq!(out.status.code(), Some(1), "{err}");
+        assert!(
+            err.contains(&format!(
+                "{flag} is an option of the in-process emulated rig"
+            )),
+            "{err}"
+        );
+    }
 }

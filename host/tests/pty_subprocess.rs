@@ -10,7 +10,10 @@
 //!   through the library (lockstep): the dataset reads back to exactly the values pushed, the
 //!   raw Parquet columns agree, and the folder and `meta/info.json` follow LeRobotDataset v3;
 //! - a board reset injected by the binary (`--faults reset=…`) mid-stream is detected and
-//!   recovered without motion resuming.
+//!   recovered without motion resuming;
+//! - a board whose line goes dead (`--faults loss=…`: over a pty the port stays open and
+//!   silent) stops both arms once it missed `[link] missed_cycles_limit` servo cycles, and
+//!   is sent Stop when it talks again.
 //!
 //! The handshake test runs the rig in real time; the others in lockstep virtual time (the
 //! rig waits for the host, so a loaded machine cannot trip a watchdog). The tests run one at
@@ -25,7 +28,7 @@ use host::bilateral::{Bilateral, EngageOptions};
 use host::coupling::{Coupling, CouplingOptions, Phase};
 use host::link::{ArmSide, BoardSession, FramedLink, LinkError};
 use host::pair::{LinkOptions, PairLinks};
-use host::setup::{board_ports, connectors};
+use host::setup::{board_ports, connectors, Placement};
 use host::state::ArmLayout;
 use protocol::{
     ArmMode, Decoder, Hello, Mode, ToBoard, ToHost, MAX_FRAME, PROTOCOL_VERSION, SCHEMA_HASH,
@@ -63,8 +66,10 @@ fn pty_links(rig: &HilMock, robot: &Robot, lossy: bool) -> PairLinks {
     let ports = board_ports(
         robot,
         &[ArmSide::Leader, ArmSide::Follower],
-        Some(&lp),
-        Some(&fp),
+        Placement::Ports {
+            leader: Some(&lp),
+            follower: Some(&fp),
+        },
     )
     .expect("ports");
     assert!(ports.iter().all(|p| !p.is_rig()), "every board on a pty");
@@ -76,6 +81,7 @@ fn pty_links(rig: &HilMock, robot: &Robot, lossy: bool) -> PairLinks {
     if lossy {
         options.deadline = host::rig::LOSSY_LOCKSTEP_DEADLINE;
     }
+    options.missed_cycles_limit = robot.missed_cycles_limit();
     PairLinks::spawn(ArmLayout::of(robot), conns, options)
 }
 
@@ -89,6 +95,29 @@ fn bilateral(links: PairLinks, robot: &Robot) -> Bilateral {
         },
     );
     Bilateral::new(links, coupling)
+}
+
+/// A lockstep `hil-mock` (ideal current loop, `seed`) injecting the link `faults` (a
+/// `--faults` spec), and a bilateral pair on its ptys, every board ready.
+async fn faulty_pair(robot: &Robot, seed: u64, faults: &str) -> (HilMock, Bilateral) {
+    let seed = seed.to_string();
+    let rig = HilMock::start(
+        TASK,
+        &[
+            "--lockstep",
+            "--ideal-current-loop",
+            "--seed",
+            seed.as_str(),
+            "--faults",
+            faults,
+        ],
+    );
+    let mut links = pty_links(&rig, robot, true);
+    links
+        .wait_ready(Duration::from_secs(10))
+        .await
+        .expect("ready");
+    (rig, bilateral(links, robot))
 }
 
 fn open_pty(path: &str) -> tokio_serial::SerialStream {
@@ -611,23 +640,7 @@ async fn board_reset_injected_by_the_binary_is_recovered_without_motion() {
     let _one = one_at_a_time().await;
     let robot = robot();
     // Follower board 3 resets 0.5 s into the episode (episode time starts when all are armed).
-    let mut rig = HilMock::start(
-        TASK,
-        &[
-            "--lockstep",
-            "--ideal-current-loop",
-            "--seed",
-            "3",
-            "--faults",
-            "reset=follower:3@0.5s",
-        ],
-    );
-    let mut links = pty_links(&rig, &robot, true);
-    links
-        .wait_ready(Duration::from_secs(10))
-        .await
-        .expect("ready");
-    let mut pair = bilateral(links, &robot);
+    let (mut rig, mut pair) = faulty_pair(&robot, 3, "reset=follower:3@0.5s").await;
     common::reset::expect_reset_recovered(&mut pair, ArmSide::Follower, 3).await;
     pair.links.shutdown().await;
     let output = stop_rig(&mut rig);
@@ -637,6 +650,49 @@ async fn board_reset_injected_by_the_binary_is_recovered_without_motion() {
             .any(|l| l.contains("follower board 3 faults") && l.contains("resets: 1")),
         "hil-mock reports the reset it injected: {output:#?}"
     );
+}
+
+/// Follower board 3's line is dead for 0.3 s (a pty stays open and silent: no end of file,
+/// no error): the pair stops both arms in the cycle the board missed its
+/// `missed_cycles_limit`-th servo cycle. Its Stop never reached it (the line was dead), so
+/// its watchdog latched Timeout; when it talks again the host Stops it, without a reconnect.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_dead_line_stops_both_arms_within_the_missed_cycles_limit() {
+    let _one = one_at_a_time().await;
+    let robot = robot();
+    let k = robot.missed_cycles_limit();
+    let (mut rig, mut pair) = faulty_pair(&robot, 8, "loss=follower:3@1s+0.3s").await;
+    let t = common::silence::expect_stop_after_missed_cycles(&mut pair, ArmSide::Follower, 3).await;
+    let ms = |c: u32| f64::from(c) * 1e3 / f64::from(robot.boards.servo_hz);
+    println!(
+        "over ptys (lockstep): limit {k} cycles; stopped in the cycle {} after the board's last \
+         frame ({:.0} ms of rig time), every other board Stopped {} cycles after it ({:.0} ms)",
+        t.detected,
+        ms(t.detected),
+        t.stopped,
+        ms(t.stopped)
+    );
+    assert_eq!(t.detected, k, "{t:?}");
+    assert!((k + 1..=k + 3).contains(&t.stopped), "{t:?}");
+    let is_3 = |s: &&host::pair::BoardStatus| s.arm == ArmSide::Follower && s.board == 3;
+    let mut modes = Vec::new();
+    let back = pair
+        .links
+        .wait_until(Duration::from_secs(20), |l| {
+            let m = l.boards().iter().find(is_3).and_then(|s| s.mode());
+            if modes.last() != Some(&m) {
+                modes.push(m);
+            }
+            l.boards().iter().all(|s| s.mode() == Some(Mode::Stopped))
+        })
+        .await
+        .expect("links");
+    println!("follower board 3 after the outage: {modes:?}");
+    assert!(back, "every board Stopped after the outage: {modes:?}");
+    let board3 = pair.links.boards().iter().find(is_3).expect("board 3");
+    assert_eq!(board3.losses, 0, "stopped by the host, not by a reconnect");
+    pair.links.shutdown().await;
+    stop_rig(&mut rig);
 }
 
 /// Outages of the episode clock's board (follower board 1; over a pty a `loss` is silence,

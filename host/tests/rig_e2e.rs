@@ -40,10 +40,20 @@ async fn pair_observing(
     faults: &str,
     leave_as_found: bool,
 ) -> (Robot, InProcessRig, Bilateral) {
+    pair_on(seed, faults, leave_as_found, Clock::Lockstep).await
+}
+
+/// As [`pair_observing`], on a rig running on `clock`.
+async fn pair_on(
+    seed: u64,
+    faults: &str,
+    leave_as_found: bool,
+    clock: Clock,
+) -> (Robot, InProcessRig, Bilateral) {
     let robot = Robot::load(robot_path()).expect("robot file");
     let options = RigOptions {
         seed,
-        clock: Clock::Lockstep,
+        clock,
         ideal_current_loop: true,
         link_faults: LinkFaults::from_arg(faults).expect("fault spec"),
         ..RigOptions::default()
@@ -115,6 +125,69 @@ async fn board_reset_is_detected_and_motion_never_resumes() {
     common::reset::expect_reset_recovered(&mut pair, ArmSide::Follower, 3).await;
 }
 
+/// A board that falls silent with its stream open (it reboots for 0.2 s, so its task sees no
+/// end of file and no tick going back until it is up again) stops both arms once it missed
+/// `[link] missed_cycles_limit` servo cycles (20 at 1 kHz): on the lockstep rig a cycle is
+/// a tick, so the time from its last frame to the stop is exactly counted.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_silent_board_stops_both_arms_within_the_missed_cycles_limit() {
+    let (robot, _rig, mut pair) = pair(3, "reset=follower:3@1s+0.2s").await;
+    let k = robot.missed_cycles_limit();
+    assert_eq!(pair.links.options().missed_cycles_limit, k);
+    let t = common::silence::expect_stop_after_missed_cycles(&mut pair, ArmSide::Follower, 3).await;
+    let ms = |c: u32| f64::from(c) * 1e3 / f64::from(robot.boards.servo_hz);
+    println!(
+        "lockstep rig: limit {k} cycles; stopped in the cycle {} after the board's last frame \
+         ({:.0} ms of rig time), every other board Stopped {} cycles after it ({:.0} ms)",
+        t.detected,
+        ms(t.detected),
+        t.stopped,
+        ms(t.stopped)
+    );
+    assert_eq!(
+        t.detected, k,
+        "the pair stops in the K-th missed cycle, not before or after"
+    );
+    assert!(
+        (k + 1..=k + 3).contains(&t.stopped),
+        "Stop reaches the boards in the next ticks: {t:?}"
+    );
+    // The board comes back (a reset): reconnected and Stopped like every other board.
+    let back = pair
+        .links
+        .wait_until(Duration::from_secs(20), |l| {
+            l.boards()
+                .iter()
+                .all(|s| s.ready && s.mode() == Some(Mode::Stopped))
+        })
+        .await
+        .expect("links");
+    assert!(back, "every board ready and Stopped after the reboot");
+}
+
+/// As [`a_silent_board_stops_both_arms_within_the_missed_cycles_limit`] on a rig paced by
+/// the wall clock (the host's cycle closes 2 ms after its first frame): the stop comes
+/// within a few cycles of the limit, far inside the link's 500 ms silence timeout. Ignored by
+/// default: in real time a loaded machine (the host late by more than the boards' 100 ms
+/// watchdog) trips a Timeout before the fault is reached.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "real time: needs a machine with a core to spare"]
+async fn a_silent_board_stops_both_arms_in_real_time_too() {
+    let (robot, _rig, mut pair) =
+        pair_on(5, "reset=follower:3@1s+0.2s", false, Clock::RealTime).await;
+    let k = robot.missed_cycles_limit();
+    let t = common::silence::expect_stop_after_missed_cycles(&mut pair, ArmSide::Follower, 3).await;
+    println!(
+        "real-time rig: limit {k} cycles; stopped {} cycles after the board's last frame, \
+         every other board Stopped {} cycles after it ({:.1} ms of wall time after the stop)",
+        t.detected, t.stopped, t.stop_wall_ms
+    );
+    assert!(t.detected >= k, "not before the limit: {t:?}");
+    // Slack for a loaded machine (the host's cycle and the rig's ticks drift apart); the
+    // link's own silence verdict would take 500.
+    assert!(t.stopped <= k + 40, "{t:?}");
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn pulled_cable_is_reported_and_reconnected_stopped() {
     pulled_cable_case(false).await;
@@ -133,14 +206,9 @@ async fn pulled_cable_case(leave_as_found: bool) {
     let (_robot, _rig, mut pair) =
         pair_observing(4, "loss=follower:2@0.3s+0.2s", leave_as_found).await;
     // The fault may hit during the safe start or after it: either way it must stop the pair.
-    let mut err = pair.engage(EngageOptions::default()).await.err();
-    for _ in 0..3000 {
-        if err.is_some() {
-            break;
-        }
-        err = pair.cycle().await.err();
-    }
-    let err = err.expect("the loss must stop teleoperation");
+    let err = common::engaged::until_stopped(&mut pair, 3000)
+        .await
+        .expect("the loss must stop teleoperation");
     println!("stopped by: {err}");
     assert!(
         matches!(

@@ -9,7 +9,7 @@ use host::coupling::{Coupling, CouplingOptions};
 use host::link::ArmSide;
 use host::pair::{LinkOptions, PairLinks};
 use host::rig::{arm_of, Clock};
-use host::setup::{board_ports, connectors};
+use host::setup::{board_ports, connectors, Placement};
 use host::state::ArmLayout;
 use robot::{Chain, Robot};
 use std::path::PathBuf;
@@ -49,8 +49,10 @@ async fn teleoperation_over_ptys() {
     let ports = board_ports(
         &robot,
         &[ArmSide::Leader, ArmSide::Follower],
-        Some(&lp),
-        Some(&fp),
+        Placement::Ports {
+            leader: Some(&lp),
+            follower: Some(&fp),
+        },
     )
     .expect("ports");
     assert!(ports.iter().all(|p| !p.is_rig()));

@@ -15,39 +15,47 @@ pub const RIG_PORT: &str = "rig";
 pub struct BoardInfo {
     /// Board id (frame header).
     pub id: u8,
-    /// Port as written (may contain `{arm}`; see [`BoardInfo::port_for`]).
-    pub port: String,
+    /// Port as written (may contain `{arm}`; see [`BoardInfo::port_for`]): the joints' own
+    /// `port`, else `[link] port`; `None` when the file gives neither.
+    pub port: Option<String>,
     /// Indices into [`Robot::joints`], in the board's joint order.
     pub joints: Vec<usize>,
 }
 
 impl BoardInfo {
     /// The port of this board on the given arm (`"leader"` or `"follower"`): `{arm}` in the
-    /// port name is replaced by the arm's name.
-    pub fn port_for(&self, arm: &str) -> String {
-        self.port.replace("{arm}", arm)
+    /// port name is replaced by the arm's name; `None` when the file gives no port.
+    pub fn port_for(&self, arm: &str) -> Option<String> {
+        self.port.as_ref().map(|p| p.replace("{arm}", arm))
     }
 
-    /// Whether the board lives in the in-process emulated rig.
+    /// Whether the file puts the board on the in-process emulated rig (port `"rig"`).
     pub fn is_rig(&self) -> bool {
-        self.port == RIG_PORT
+        self.port.as_deref() == Some(RIG_PORT)
+    }
+
+    /// The field that gives (or would give) this board's port: `joints[i].port` of its
+    /// first joint.
+    pub fn port_field(&self) -> String {
+        format!("joints[{}].port", self.joints.first().copied().unwrap_or(0))
     }
 }
 
 impl Robot {
-    /// Board id and port of every joint, in chain order; `None` for a locked joint.
-    /// Unset ids default to one board per active joint, numbered 1, 2, … in chain order.
-    pub fn joint_boards(&self) -> Vec<(Option<u8>, String)> {
+    /// Board id and port of every joint, in chain order (id `None` for a locked joint; port
+    /// the joint's own, else `[link] port`, else `None`). Unset ids default to one board per
+    /// active joint, numbered 1, 2, … in chain order.
+    pub fn joint_boards(&self) -> Vec<(Option<u8>, Option<String>)> {
         let mut next_default: u8 = 0;
         self.joints
             .iter()
             .map(|j| {
                 if j.locked {
-                    return (None, String::new());
+                    return (None, None);
                 }
                 next_default = next_default.saturating_add(1);
                 let id = j.board.unwrap_or(next_default);
-                let port = j.port.clone().unwrap_or_else(|| RIG_PORT.to_string());
+                let port = j.port.clone().or_else(|| self.link.port.clone());
                 (Some(id), port)
             })
             .collect()
@@ -87,6 +95,18 @@ impl Robot {
                 (b.id, self.board_config(joints))
             })
             .collect()
+    }
+
+    /// [`LinkSettings::missed_cycles_limit`](crate::LinkSettings::missed_cycles_limit) as
+    /// given, else its default for this file's servo rate and telemetry decimation, servo
+    /// cycles.
+    pub fn missed_cycles_limit(&self) -> u32 {
+        self.link.missed_cycles_limit.unwrap_or_else(|| {
+            crate::LinkSettings::default_missed_cycles(
+                self.boards.servo_hz,
+                self.boards.telemetry_decimation,
+            )
+        })
     }
 
     fn board_config(&self, joints: protocol::Joints<JointConfig>) -> BoardConfig {

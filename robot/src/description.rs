@@ -72,7 +72,7 @@ fn one() -> u16 {
 }
 
 /// The serial link between the host and every board of the arm (`[link]` in the file).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LinkSettings {
     /// UART baud rate, bit/s (8N1: 10 bits on the line per byte). It must be the rate the
@@ -80,18 +80,42 @@ pub struct LinkSettings {
     /// `hpm --baud` overrides it. Ptys, TCP (QEMU) and the in-process rig ignore it.
     /// Absent: [`LinkSettings::DEFAULT_BAUD`].
     pub baud: u32,
+    /// Port of every board whose joints name none (`{arm}` becomes `leader` or
+    /// `follower`; `"rig"`: the in-process emulated rig). Absent: such a board has no port,
+    /// and the host refuses to reach it on hardware (it needs `--leader-ports` /
+    /// `--follower-ports`, or `hpm --rig` for the emulated rig).
+    pub port: Option<String>,
+    /// Servo cycles in a row a board may send no telemetry (while the other boards run on)
+    /// before the host counts it lost and stops both arms. At least 2 telemetry periods
+    /// (`2 × boards.telemetry_decimation`), at most 1 s of cycles (`boards.servo_hz`).
+    /// Absent: [`LinkSettings::DEFAULT_MISSED_MS`] of cycles ([`Robot::missed_cycles_limit`]).
+    pub missed_cycles_limit: Option<u32>,
 }
 
 impl LinkSettings {
     /// The B-G431B-ESC1 firmware's link rate (`LINK_BAUD` in
     /// `firmware/boards/b-g431b-esc1/src/board.rs`; a test checks they agree), bit/s.
     pub const DEFAULT_BAUD: u32 = 2_000_000;
+
+    /// Default [`LinkSettings::missed_cycles_limit`] as time, ms: 20 servo cycles at 1 kHz.
+    pub const DEFAULT_MISSED_MS: u32 = 20;
+
+    /// The default [`LinkSettings::missed_cycles_limit`] at `servo_hz` with telemetry every
+    /// `telemetry_decimation` cycles: [`LinkSettings::DEFAULT_MISSED_MS`] of servo cycles
+    /// (rounded up), but at least two telemetry periods.
+    pub fn default_missed_cycles(servo_hz: u32, telemetry_decimation: u16) -> u32 {
+        let cycles = (u64::from(servo_hz) * u64::from(Self::DEFAULT_MISSED_MS)).div_ceil(1000);
+        let floor = 2 * u64::from(telemetry_decimation.max(1));
+        cycles.max(floor).min(u64::from(u32::MAX)) as u32
+    }
 }
 
 impl Default for LinkSettings {
     fn default() -> Self {
         LinkSettings {
             baud: LinkSettings::DEFAULT_BAUD,
+            port: None,
+            missed_cycles_limit: None,
         }
     }
 }
@@ -137,7 +161,8 @@ pub struct Joint {
     #[serde(default)]
     pub board: Option<u8>,
     /// Serial port of that board: a device path (`/dev/ttyACM0`, may contain `{arm}`, which
-    /// becomes `leader` or `follower`) or `rig` for the in-process emulated rig (default).
+    /// becomes `leader` or `follower`) or `rig` for the in-process emulated rig. Absent:
+    /// `[link] port`, else none (the host then needs the port from its command line).
     #[serde(default)]
     pub port: Option<String>,
     /// Where the joint sits and how it turns.

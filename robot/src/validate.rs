@@ -139,6 +139,25 @@ pub(crate) fn validate(robot: &Robot) -> Result<(), RobotError> {
     if robot.link.baud == 0 {
         return Err(c.fail("link.baud", 0, "must be > 0 (bit/s)"));
     }
+    if let Some(port) = &robot.link.port {
+        if port.trim().is_empty() {
+            return Err(c.fail("link.port", "\"\"", "must be a device path or \"rig\""));
+        }
+    }
+    if let Some(k) = robot.link.missed_cycles_limit {
+        let lo = 2 * u32::from(b.telemetry_decimation);
+        if k < lo || k > b.servo_hz {
+            return Err(c.fail(
+                "link.missed_cycles_limit",
+                k,
+                format!(
+                    "must be within [{lo}, {}] servo cycles: at least 2 telemetry periods \
+                     (boards.telemetry_decimation = {}), at most 1 s (boards.servo_hz)",
+                    b.servo_hz, b.telemetry_decimation
+                ),
+            ));
+        }
+    }
 
     if robot.joints.is_empty() {
         return Err(c.fail("joints", "[]", "needs at least one joint"));
@@ -332,7 +351,7 @@ fn validate_joint(c: &Checker, i: usize, j: &Joint, servo_hz: f64) -> Result<(),
 
 /// Boards: consistent port per board, at most `MAX_JOINTS` joints each, default ids unique.
 fn validate_boards(c: &Checker, robot: &Robot) -> Result<(), RobotError> {
-    let mut boards: BTreeMap<u8, (usize, String, usize)> = BTreeMap::new();
+    let mut boards: BTreeMap<u8, (usize, Option<String>, usize)> = BTreeMap::new();
     for (i, (id, port)) in robot.joint_boards().into_iter().enumerate() {
         let Some(id) = id else { continue };
         match boards.get_mut(&id) {
@@ -341,10 +360,16 @@ fn validate_boards(c: &Checker, robot: &Robot) -> Result<(), RobotError> {
             }
             Some((first, first_port, count)) => {
                 if *first_port != port {
+                    let shown = |p: &Option<String>| {
+                        p.as_ref().map_or("(unset)".into(), |p| format!("{p:?}"))
+                    };
                     return Err(c.fail(
                         format!("joints[{i}].port"),
-                        format!("{port:?}"),
-                        format!("board {id} is already on port {first_port:?} (joints[{first}])"),
+                        shown(&port),
+                        format!(
+                            "board {id} is already on port {} (joints[{first}])",
+                            shown(first_port)
+                        ),
                     ));
                 }
                 *count += 1;

@@ -56,7 +56,17 @@ fn shipped_file_parses_and_maps_boards() {
             .collect::<Vec<_>>()
     );
     assert_eq!(boards.len(), 7, "one board per active joint");
-    assert!(boards.iter().all(|b| b.is_rig() && b.joints.len() == 1));
+    // No port in the shipped file: hardware ports come from the command line, the emulated
+    // rig from `hpm --rig`; nothing silently picks the emulator.
+    assert!(boards
+        .iter()
+        .all(|b| b.port.is_none() && !b.is_rig() && b.joints.len() == 1));
+    assert_eq!(boards[1].port_field(), "joints[1].port");
+    assert_eq!(
+        boards[2].port_field(),
+        "joints[3].port",
+        "joint 3 is locked"
+    );
     let configs = robot.board_configs();
     assert_eq!(configs.len(), 7);
     let (id, c) = &configs[1];
@@ -83,7 +93,16 @@ fn explicit_boards_group_joints_and_expand_arm_ports() {
     let boards = robot.boards();
     let bus = boards.iter().find(|b| b.id == 10).expect("board 10 exists");
     assert_eq!(bus.joints, vec![0, 1, 3]);
-    assert_eq!(bus.port_for("leader"), "/dev/hpm-leader-bus");
+    assert_eq!(
+        bus.port_for("leader").as_deref(),
+        Some("/dev/hpm-leader-bus")
+    );
+    let other = boards.iter().find(|b| b.id != 10).expect("another board");
+    assert_eq!(
+        other.port_for("leader"),
+        None,
+        "no port given, none invented"
+    );
     let configs = robot.board_configs();
     let (_, c) = configs.iter().find(|(id, _)| *id == 10).unwrap();
     assert_eq!(c.joints.len(), 3);
@@ -252,6 +271,27 @@ fn bad_values_name_file_field_and_value() {
         ),
         ("link.baud", I(0), "link.baud", "0", "must be > 0"),
         (
+            "link.port",
+            S(" ".into()),
+            "link.port",
+            "\"\"",
+            "device path or \"rig\"",
+        ),
+        (
+            "link.missed_cycles_limit",
+            I(1),
+            "link.missed_cycles_limit",
+            "1",
+            "must be within [2, 1000] servo cycles",
+        ),
+        (
+            "link.missed_cycles_limit",
+            I(1001),
+            "link.missed_cycles_limit",
+            "1001",
+            "at most 1 s",
+        ),
+        (
             "gripper.joint",
             S("joint7".into()),
             "gripper.joint",
@@ -372,4 +412,51 @@ fn shape_errors_name_the_key() {
     let e = Robot::load("robots/does-not-exist.toml").unwrap_err();
     assert!(matches!(e, RobotError::Io { .. }), "{e}");
     assert!(e.to_string().contains("does-not-exist.toml"));
+}
+
+#[test]
+fn link_port_is_every_portless_boards_port() {
+    let mut doc: Value = toml::from_str(&shipped_text()).unwrap();
+    set(&mut doc, "link.port", Value::String("rig".into()));
+    set(
+        &mut doc,
+        "joints[0].port",
+        Value::String("/dev/hpm-{arm}-1".into()),
+    );
+    let robot = Robot::from_toml_str(&toml::to_string(&doc).unwrap(), "rig.toml").unwrap();
+    let boards = robot.boards();
+    assert_eq!(
+        boards[0].port_for("follower").as_deref(),
+        Some("/dev/hpm-follower-1"),
+        "a joint's own port wins"
+    );
+    assert!(boards[1..].iter().all(|b| b.is_rig()), "{boards:?}");
+}
+
+#[test]
+fn missed_cycles_limit_defaults_to_20_ms_and_two_telemetry_periods() {
+    let robot = Robot::load(SHIPPED).unwrap();
+    assert_eq!(robot.link.missed_cycles_limit, None);
+    assert_eq!(robot.missed_cycles_limit(), 20, "20 ms at 1 kHz");
+    assert_eq!(LinkSettings::default_missed_cycles(2000, 1), 40);
+    assert_eq!(LinkSettings::default_missed_cycles(100, 1), 2);
+    assert_eq!(LinkSettings::default_missed_cycles(150, 1), 3, "rounded up");
+    assert_eq!(
+        LinkSettings::default_missed_cycles(1000, 20),
+        40,
+        "at least two telemetry periods"
+    );
+    let mut doc: Value = toml::from_str(&shipped_text()).unwrap();
+    set(&mut doc, "link.missed_cycles_limit", Value::Integer(7));
+    let robot = Robot::from_toml_str(&toml::to_string(&doc).unwrap(), "seven.toml").unwrap();
+    assert_eq!(robot.missed_cycles_limit(), 7);
+    // Telemetry every 4 cycles: a limit of 7 is under two telemetry periods.
+    set(&mut doc, "boards.telemetry_decimation", Value::Integer(4));
+    let e = Robot::from_toml_str(&toml::to_string(&doc).unwrap(), "seven.toml").unwrap_err();
+    println!("{e}");
+    assert!(
+        e.to_string()
+            .starts_with("seven.toml: link.missed_cycles_limit = 7: must be within [8, 1000]"),
+        "{e}"
+    );
 }

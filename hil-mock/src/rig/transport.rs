@@ -363,7 +363,7 @@ mod tests {
             Arm::Follower,
             BoardInfo {
                 id: 1,
-                port: "rig".into(),
+                port: Some("rig".into()),
                 joints: vec![0],
             },
         )];

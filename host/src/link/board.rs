@@ -484,13 +484,19 @@ async fn stream(
     };
     let mut silent_since = Instant::now();
     let mut progress_seen = spec.progress.load(Ordering::Relaxed);
+    // The silence is judged from the last frame (or the last look), not from the last event:
+    // requests (the host's commands, every cycle) must not keep a silent board alive.
+    let mut look_at = tokio::time::Instant::now() + poll;
     loop {
         tokio::select! {
-            frame = tokio::time::timeout(poll, session.link().recv()) => {
+            frame = tokio::time::timeout_at(look_at, session.link().recv()) => {
                 let frame = match frame {
                     Err(_) => match silence_verdict(spec, silent_since, progress_seen) {
                         Some(reason) => return End::Lost(reason),
-                        None => continue,
+                        None => {
+                            look_at = tokio::time::Instant::now() + poll;
+                            continue;
+                        }
                     },
                     Ok(Err(LinkError::Closed)) => return End::Lost("transport closed".into()),
                     Ok(Err(e)) => return End::Lost(e.to_string()),
@@ -498,6 +504,7 @@ async fn stream(
                 };
                 let at = Instant::now();
                 silent_since = at;
+                look_at = tokio::time::Instant::now() + poll;
                 let counters = session.link().counters();
                 let Frame { msg, .. } = frame;
                 match msg {

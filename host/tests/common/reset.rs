@@ -2,7 +2,7 @@
 //! no board is energised again without an explicit Arm. Shared by the in-process and the
 //! pty-subprocess variants.
 
-use host::bilateral::{Bilateral, EngageOptions};
+use host::bilateral::Bilateral;
 use host::error::HostError;
 use host::link::ArmSide;
 use host::pair::LinkNote;
@@ -14,14 +14,9 @@ use protocol::Mode;
 /// exactly one loss.
 pub async fn expect_reset_recovered(pair: &mut Bilateral, arm: ArmSide, board: u8) {
     // The fault may hit during the safe start or after it: either way it must stop the pair.
-    let mut err = pair.engage(EngageOptions::default()).await.err();
-    for _ in 0..5000 {
-        if err.is_some() {
-            break;
-        }
-        err = pair.cycle().await.err();
-    }
-    let err = err.expect("the reset must stop teleoperation");
+    let err = super::engaged::until_stopped(pair, 5000)
+        .await
+        .expect("the reset must stop teleoperation");
     println!("stopped by: {err}");
     assert!(
         matches!(&err, HostError::LostWhileArmed { arm: a, board: b, .. } if *a == arm && *b == board),

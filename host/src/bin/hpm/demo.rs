@@ -168,6 +168,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         println!("[1/4] recording {missing} demonstration(s) of {task}");
         let rig = RigArgs {
             robot: args.robot.clone(),
+            rig: true,
             leader_ports: None,
             follower_ports: None,
             baud: None,

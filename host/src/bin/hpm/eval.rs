@@ -16,7 +16,9 @@ pub(crate) struct EvalArgs {
     /// Task file.
     #[arg(long)]
     task: PathBuf,
-    /// Task variant (execution objects); `none` keeps the demonstration objects.
+    /// Task variant: the name of one of the task file's `[[variants]]` (its execution
+    /// objects; an unknown name is refused, listing the file's), or `none` for the
+    /// demonstration objects.
     #[arg(long, default_value = "execution")]
     variant: String,
     /// Model folder (`hpm train --out`).

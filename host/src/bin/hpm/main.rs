@@ -1,8 +1,10 @@
 //! `hpm`: the HPM host command line.
 //!
-//! Every command runs against the in-process emulated rig by default (boards on port `rig`
-//! in the robot file); `--leader-ports` / `--follower-ports` (or ports in the file) select
-//! real boards, rig ptys (`hil-mock` prints them) or `tcp:HOST:PORT` (QEMU).
+//! The boards are where the robot file's ports say (a joint's `port`, else `[link] port`),
+//! or where `--leader-ports` / `--follower-ports` put them: real boards, rig ptys
+//! (`hil-mock` prints them) or `tcp:HOST:PORT` (QEMU). The in-process emulated rig is an
+//! explicit choice: `--rig` (or `--ptys`), or port `rig` in the file; a board with no port
+//! is an error naming the file's field. `hpm demo` and `hpm eval` always run on the rig.
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
@@ -42,6 +44,12 @@ struct RigArgs {
     /// Robot description file (joints, boards, ports, gains, limits, motors).
     #[arg(long, default_value = "robots/crane-x7.toml")]
     robot: PathBuf,
+    /// Run on the in-process emulated rig (hil-mock): every board of both arms is emulated,
+    /// whatever ports the robot file gives. Without it the boards are where the robot
+    /// file's ports or --leader-ports/--follower-ports say, and a board with no port is an
+    /// error.
+    #[arg(long, conflicts_with_all = ["leader_ports", "follower_ports", "lockstep"])]
+    rig: bool,
     /// Leader ports, one per board in board-id order (comma-separated): serial devices,
     /// ptys, `tcp:HOST:PORT`, or `rig`. Default: the robot file's ports.
     #[arg(long)]
@@ -62,9 +70,9 @@ struct RigArgs {
     /// then not what runs).
     #[arg(long)]
     ideal_current_loop: bool,
-    /// In-process rig: reach its boards through ptys (serial devices, as the `hil-mock`
-    /// binary offers them) instead of in-process streams.
-    #[arg(long)]
+    /// In-process rig, reached through ptys (serial devices, as the `hil-mock` binary
+    /// offers them) instead of in-process streams; implies --rig.
+    #[arg(long, conflicts_with_all = ["leader_ports", "follower_ports", "lockstep"])]
     ptys: bool,
     /// In-process rig: link faults, e.g. `corrupt=1e-5,drop=0.001,reset=follower:3@2s`.
     #[arg(long)]

@@ -41,7 +41,8 @@ pub struct RunArgs {
     /// Task file (in-process rig: the scene and its success detector).
     #[arg(long, default_value = "tasks/validation-right-to-left.toml")]
     task: PathBuf,
-    /// In-process rig: task variant (its execution objects); `none` keeps the
+    /// In-process rig: task variant, the name of one of the task file's `[[variants]]` (its
+    /// execution objects; an unknown name is refused, listing the file's), or `none` for the
     /// demonstration objects.
     #[arg(long, default_value = "execution")]
     variant: String,

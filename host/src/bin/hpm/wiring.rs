@@ -2,14 +2,12 @@
 //! live view ([`Setup`]), paths relative to the workspace, and Ctrl-C.
 
 use crate::RigArgs;
-#[cfg(not(feature = "foxglove"))]
-use anyhow::bail;
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use host::bilateral::{Bilateral, EngageOptions};
 use host::coupling::Coupling;
 use host::link::{ArmSide, Connector};
-use host::pair::{LinkOptions, PairLinks};
-use host::setup::{board_ports, connectors, link_baud, parse_port_list};
+use host::pair::{LinkClock, LinkOptions, PairLinks};
+use host::setup::{board_ports, connectors, link_baud, parse_port_list, Placement};
 use host::state::ArmLayout;
 use robot::Robot;
 use std::net::SocketAddr;
@@ -88,13 +86,29 @@ impl Setup {
         let robot = load_robot(&robot_path)?;
         let leader = args.leader_ports.as_deref().map(parse_port_list);
         let follower = args.follower_ports.as_deref().map(parse_port_list);
-        let ports = board_ports(
-            &robot,
-            &[ArmSide::Leader, ArmSide::Follower],
-            leader.as_deref(),
-            follower.as_deref(),
-        )?;
+        let placement = if args.rig || args.ptys {
+            Placement::Rig
+        } else {
+            Placement::Ports {
+                leader: leader.as_deref(),
+                follower: follower.as_deref(),
+            }
+        };
+        let ports = board_ports(&robot, &[ArmSide::Leader, ArmSide::Follower], placement)?;
         let needs_rig = ports.iter().any(|p| p.is_rig());
+        if !needs_rig {
+            let rig_only = [
+                ("--realtime", args.realtime),
+                ("--ideal-current-loop", args.ideal_current_loop),
+                ("--faults", args.faults.is_some()),
+            ];
+            if let Some((flag, _)) = rig_only.iter().find(|f| f.1) {
+                bail!(
+                    "{flag} is an option of the in-process emulated rig, and no board of this \
+                     run is on it (add --rig to run on the rig)"
+                );
+            }
+        }
         #[cfg(feature = "rig")]
         let mut rig = if needs_rig {
             let task = locate(task);
@@ -119,14 +133,18 @@ impl Setup {
                     task.display()
                 )
             };
+            let transport = if args.ptys { ", through ptys" } else { "" };
             let rig = match autonomous {
                 None => {
-                    info!("in-process rig: {}", options.describe());
-                    host::rig::InProcessRig::spawn(&robot_path, &task, options)
+                    info!("in-process rig{transport}: {}", options.describe());
+                    hil_mock::rig::Rig::load(&robot_path, &task, options)
                 }
                 Some(variant) => {
                     options.operator = false;
-                    info!("in-process rig, no operator: {}", options.describe());
+                    info!(
+                        "in-process rig{transport}, no operator: {}",
+                        options.describe()
+                    );
                     let mut scene = hil_mock::task::Task::load(&task)
                         .with_context(|| format!("reading task file {}", task.display()))?;
                     if let Some(v) = variant {
@@ -134,9 +152,10 @@ impl Setup {
                             .with_variant(v)
                             .with_context(|| format!("task {}: variant {v}", task.display()))?;
                     }
-                    host::rig::InProcessRig::spawn_task(robot.clone(), scene, options)
+                    hil_mock::rig::Rig::new(robot.clone(), scene, options)
                 }
             };
+            let rig = rig.and_then(|r| host::rig::InProcessRig::from_rig(r, args.ptys));
             Some(rig.with_context(context)?)
         } else {
             None
@@ -163,11 +182,18 @@ impl Setup {
         )?;
         // Lockstep: the rig waits for us, so a verdict by wall-clock silence (a loaded or
         // stalled host) would change the trajectory or call a waiting rig lost.
-        let mut options = if (needs_rig && !args.realtime) || args.lockstep {
-            LinkOptions::lockstep(robot.boards.servo_hz)
+        let clock = if (needs_rig && !args.realtime) || args.lockstep {
+            LinkClock::Lockstep
         } else {
-            LinkOptions::for_rate(robot.boards.servo_hz)
+            LinkClock::RealTime
         };
+        let mut options = LinkOptions::for_robot(&robot, clock);
+        #[cfg(feature = "rig")]
+        if needs_rig && clock == LinkClock::Lockstep && args.faults.is_some() {
+            // Frames the rig drops on purpose never come: only a wall-clock deadline closes
+            // such a cycle (and lets a silent board's missed cycles be counted).
+            options.deadline = host::rig::LOSSY_LOCKSTEP_DEADLINE;
+        }
         options.leave_as_found = observe_only;
         let links = PairLinks::spawn(ArmLayout::of(&robot), conns, options);
         Ok(Setup {

@@ -1,0 +1,93 @@
+//! A board that goes silent while armed (its transport open: a board rebooting, a pty whose
+//! line is dead): the pair stops both arms once the board missed the robot file's
+//! `[link] missed_cycles_limit` servo cycles in a row, names the board and the cause, and
+//! the time from the board's last frame to every other board reporting Stopped is measured
+//! in servo cycles. Shared by the in-process and the pty-subprocess variants.
+
+use host::bilateral::Bilateral;
+use host::error::HostError;
+use host::link::ArmSide;
+use protocol::Mode;
+use std::time::{Duration, Instant};
+
+/// What [`expect_stop_after_missed_cycles`] measured.
+#[derive(Debug, Clone, Copy)]
+pub struct LossToStop {
+    /// Servo cycles from the silent board's last frame to the cycle the pair stopped in
+    /// (the error), on the other boards' ticks.
+    pub detected: u32,
+    /// Servo cycles from its last frame to the last of the other boards' first frames
+    /// reporting Stopped.
+    pub stopped: u32,
+    /// Wall time from the error until every other board was seen Stopped, ms.
+    pub stop_wall_ms: f64,
+}
+
+/// The latest tick of every board but `arm` board `board`, the largest.
+fn others_tick(pair: &Bilateral, arm: ArmSide, board: u8) -> u32 {
+    pair.links
+        .boards()
+        .iter()
+        .filter(|s| !(s.arm == arm && s.board == board))
+        .filter_map(|s| s.telemetry.as_ref().map(|t| t.tick))
+        .max()
+        .unwrap_or(0)
+}
+
+/// Engages `pair` and runs it until `arm` board `board` (silenced by the rig) stops it;
+/// asserts the error names that board and missed cycles, then cycles until every other
+/// board reports Stopped, and returns the times.
+pub async fn expect_stop_after_missed_cycles(
+    pair: &mut Bilateral,
+    arm: ArmSide,
+    board: u8,
+) -> LossToStop {
+    let err = super::engaged::until_stopped(pair, 20_000)
+        .await
+        .expect("the silent board must stop teleoperation");
+    let at_error = Instant::now();
+    println!("stopped by: {err}");
+    assert!(
+        matches!(&err, HostError::LostWhileArmed { arm: a, board: b, reason }
+            if *a == arm && *b == board && reason.contains("servo cycles in a row")),
+        "{err}"
+    );
+    assert!(!pair.is_armed());
+    let last = pair
+        .links
+        .boards()
+        .iter()
+        .find(|s| s.arm == arm && s.board == board)
+        .and_then(|s| s.telemetry.as_ref().map(|t| t.tick))
+        .expect("the board reported before it fell silent");
+    let detected = others_tick(pair, arm, board).wrapping_sub(last);
+    // Every event is looked at: the first frame in which each other board reports Stopped.
+    let mut first_stopped: Vec<Option<u32>> = vec![None; pair.links.boards().len()];
+    let all = pair
+        .links
+        .wait_until(Duration::from_secs(60), |l| {
+            for (s, first) in l.boards().iter().zip(first_stopped.iter_mut()) {
+                if first.is_none() && s.mode() == Some(Mode::Stopped) {
+                    *first = s.telemetry.as_ref().map(|t| t.tick);
+                }
+            }
+            l.boards()
+                .iter()
+                .zip(&first_stopped)
+                .all(|(s, f)| (s.arm == arm && s.board == board) || f.is_some())
+        })
+        .await
+        .expect("links after the stop");
+    assert!(all, "the other boards did not report Stopped");
+    let stopped = first_stopped
+        .iter()
+        .flatten()
+        .map(|t| t.wrapping_sub(last))
+        .max()
+        .unwrap_or(0);
+    LossToStop {
+        detected,
+        stopped,
+        stop_wall_ms: at_error.elapsed().as_secs_f64() * 1e3,
+    }
+}
