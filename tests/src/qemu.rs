@@ -103,18 +103,31 @@ impl QemuBoard {
     /// Starts `elf` on `mps2-an386` with semihosting and UART0 as a TCP server on a free
     /// local port (QEMU holds the core until the first client connects). Tries a few ports
     /// in case another process takes the one picked.
+    ///
+    /// QEMU runs with `-icount shift=0`: its virtual clock advances 1 ns per emulated
+    /// instruction, so the firmware's watchdog (CMSDK APB watchdog, clocked from that clock)
+    /// counts instructions and a loaded host cannot trip it (see the board's `watchdog.rs`).
     pub fn start(elf: &Path) -> io::Result<Self> {
+        Self::start_with(elf, &[])
+    }
+
+    /// As [`QemuBoard::start`], with `extra` QEMU arguments (e.g. `-append inject=stall@200`
+    /// for the firmware's semihosting command line, `-trace <event>` for QEMU's trace log on
+    /// stderr).
+    pub fn start_with(elf: &Path, extra: &[&str]) -> io::Result<Self> {
         let mut last_error = None;
         for _ in 0..3 {
             let port = free_port()?;
             let mut child = Command::new(QEMU)
                 .args(["-cpu", "cortex-m4", "-machine", "mps2-an386"])
                 .args(["-display", "none", "-monitor", "none"])
+                .args(["-icount", "shift=0"])
                 .args(["-semihosting-config", "enable=on,target=native"])
                 .arg("-serial")
                 .arg(format!("tcp:127.0.0.1:{port},server=on,wait=on,nodelay=on"))
                 .arg("-kernel")
                 .arg(elf)
+                .args(extra)
                 .stdin(Stdio::null())
                 .stdout(Stdio::piped())
                 .stderr(Stdio::piped())

@@ -9,6 +9,13 @@
 //!
 //! The test skips (with a message) only when `qemu-system-arm` is not installed;
 //! `scripts/setup.sh` installs it.
+//!
+//! The fail-safe tests (`fail_safe_*`) force a panic, a HardFault and a stalled control loop
+//! in the armed board (the firmware's `inject=<fault>@<ms>` semihosting argument, QEMU
+//! `-append`) and read the outcome from QEMU itself: its exit status, and its trace of every
+//! store to the power stage's output enable (FPGAIO LED0 bit 0, `-trace mps2_fpgaio_write`)
+//! and of every reset of the watchdog device (`-trace cmsdk_apb_watchdog_reset`: once at
+//! power-up, once more when the watchdog resets the machine).
 
 use e2e::corrupt;
 use e2e::qemu::{self, QemuBoard};
@@ -143,6 +150,28 @@ fn qemu_board_end_to_end() {
         Some(0),
         "the firmware's clean-stop exit status"
     );
+    // The watchdog's period against the longest loop iteration of a whole session (the
+    // period's justification in the board's watchdog.rs).
+    let (longest, reload) = watchdog_feed_interval(&output).expect("the feed-interval report");
+    println!(
+        "longest interval between watchdog feeds: {longest} of {reload} counts ({:.0}x margin, \
+         bound 10x)",
+        f64::from(reload) / f64::from(longest.max(1))
+    );
+    assert!(longest.saturating_mul(10) <= reload);
+}
+
+/// `(longest, period)` from the firmware's "longest interval between watchdog feeds N of M
+/// counts" line.
+fn watchdog_feed_interval(output: &str) -> Option<(u32, u32)> {
+    let rest = output
+        .split("longest interval between watchdog feeds ")
+        .nth(1)?;
+    let mut words = rest.split_whitespace();
+    let longest = words.next()?.parse().ok()?;
+    let _of = words.next()?;
+    let reload = words.next()?.parse().ok()?;
+    Some((longest, reload))
 }
 
 /// Everything the host does with the board, in order.
@@ -727,4 +756,238 @@ async fn stream_until_diagnostics(
     rec.diagnostics
         .last()
         .map_or(LinkCounters::default(), |d| d.link)
+}
+
+/// Device time from the power stage's first enable to the injected fault, ms.
+const INJECT_AFTER_MS: u32 = 200;
+
+#[test]
+fn fail_safe_panic_leaves_the_power_stage_off() {
+    let Some(run) = fault_run("panic") else {
+        return;
+    };
+    run.assert_outputs_enabled_then_disabled_by_the_fault_path();
+    assert_eq!(run.status, Some(1), "the panic exit status");
+    assert!(run.printed("injecting Panic in current-loop period"));
+    assert!(run.printed("power stage outputs disabled: injected panic in current-loop period"));
+    assert_eq!(
+        run.watchdog_device_resets(),
+        1,
+        "no reset: the run ended in the handler"
+    );
+}
+
+#[test]
+fn fail_safe_hard_fault_leaves_the_power_stage_off() {
+    let Some(run) = fault_run("hardfault") else {
+        return;
+    };
+    run.assert_outputs_enabled_then_disabled_by_the_fault_path();
+    assert_eq!(run.status, Some(3), "the HardFault exit status");
+    assert!(run.printed("injecting HardFault in current-loop period"));
+    assert!(run.printed("HardFault at pc"));
+    assert!(run.printed("power stage outputs disabled"));
+    assert_eq!(
+        run.watchdog_device_resets(),
+        1,
+        "no reset: the run ended in the handler"
+    );
+}
+
+/// The stall is ended by the watchdog: QEMU exits by itself (the test only bounds the wall
+/// time), after its NMI turned the outputs off and its reset restarted the firmware.
+#[test]
+fn fail_safe_stalled_loop_is_cut_and_reset_by_the_watchdog() {
+    let Some(run) = fault_run("stall") else {
+        return;
+    };
+    run.assert_outputs_enabled_then_disabled_by_the_fault_path();
+    assert_eq!(
+        run.status,
+        Some(4),
+        "the exit status after a watchdog reset"
+    );
+    assert_eq!(
+        run.watchdog_device_resets(),
+        2,
+        "the watchdog device reset at power-up and by the machine reset it caused"
+    );
+    let stalled = run
+        .number_after("injecting Stall in current-loop period ")
+        .expect("the stall was injected");
+    let fed = run
+        .number_after("watchdog expired (last fed in current-loop period ")
+        .expect("the watchdog's NMI ran");
+    println!("stalled in period {stalled}, last fed in period {fed}");
+    assert_eq!(fed, stalled, "fed after every period up to the stalled one");
+    assert!(run.printed("power stage outputs were enabled, now disabled"));
+    assert!(
+        run.printed("started after a watchdog reset: the loop was last fed in current-loop period")
+    );
+    assert!(
+        run.printed("the power stage outputs were enabled when it expired; they read disabled now")
+    );
+}
+
+/// A fail-safe run: QEMU's exit status and everything it printed (the firmware's semihosting
+/// output on stdout, QEMU's trace on stderr).
+struct FaultRun {
+    status: Option<i32>,
+    output: String,
+}
+
+/// One event of QEMU's trace.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum TraceEvent {
+    /// A store to FPGAIO LED0: whether it sets the output enable (bit 0).
+    OutputEnable(bool),
+    /// The watchdog device was reset (power-up or a machine reset).
+    WatchdogDeviceReset,
+}
+
+impl FaultRun {
+    fn printed(&self, text: &str) -> bool {
+        self.output.contains(text)
+    }
+
+    fn number_after(&self, prefix: &str) -> Option<u64> {
+        let rest = self.output.split(prefix).nth(1)?;
+        let digits: String = rest.chars().take_while(char::is_ascii_digit).collect();
+        digits.parse().ok()
+    }
+
+    /// The trace events, in order (QEMU writes them all to stderr).
+    fn trace(&self) -> Vec<TraceEvent> {
+        self.output
+            .lines()
+            .filter_map(|line| {
+                if line.contains("cmsdk_apb_watchdog_reset") {
+                    return Some(TraceEvent::WatchdogDeviceReset);
+                }
+                let rest = line.split("mps2_fpgaio_write").nth(1)?;
+                let rest = rest.split("offset 0x0 data 0x").nth(1)?;
+                let hex: String = rest.chars().take_while(char::is_ascii_hexdigit).collect();
+                let value = u32::from_str_radix(&hex, 16).ok()?;
+                Some(TraceEvent::OutputEnable(value & 1 != 0))
+            })
+            .collect()
+    }
+
+    fn watchdog_device_resets(&self) -> usize {
+        self.trace()
+            .iter()
+            .filter(|e| **e == TraceEvent::WatchdogDeviceReset)
+            .count()
+    }
+
+    /// The outputs were enabled (the fault hit a switching bridge), and the last store to the
+    /// enable before the run ended, or before the machine reset, disabled them: the fault path
+    /// turned them off, not the end of QEMU or the reset.
+    fn assert_outputs_enabled_then_disabled_by_the_fault_path(&self) {
+        let trace = self.trace();
+        println!("QEMU trace: {trace:?}");
+        let before_reset: Vec<TraceEvent> = trace
+            .iter()
+            .copied()
+            .skip(1) // the power-up reset of the watchdog device
+            .take_while(|e| *e != TraceEvent::WatchdogDeviceReset)
+            .collect();
+        assert_eq!(
+            trace.first(),
+            Some(&TraceEvent::WatchdogDeviceReset),
+            "the trace starts at power-up"
+        );
+        assert!(
+            before_reset.contains(&TraceEvent::OutputEnable(true)),
+            "the power stage was never enabled: the fault did not hit a switching bridge"
+        );
+        assert_eq!(
+            before_reset.last(),
+            Some(&TraceEvent::OutputEnable(false)),
+            "the PWM outputs were left enabled"
+        );
+    }
+}
+
+/// Builds and starts the board with `inject=<fault>@INJECT_AFTER_MS`, arms it and waits for
+/// QEMU to exit by itself. `None` (test skipped) without `qemu-system-arm`.
+fn fault_run(fault: &str) -> Option<FaultRun> {
+    if !qemu::qemu_available() {
+        eprintln!(
+            "SKIPPED fail-safe test ({fault}): {} is not installed (scripts/setup.sh installs it)",
+            qemu::QEMU
+        );
+        return None;
+    }
+    let elf = match qemu::build_firmware() {
+        Ok(elf) => elf,
+        Err(e) => panic!("building the QEMU board firmware: {e}"),
+    };
+    let inject = format!("inject={fault}@{INJECT_AFTER_MS}");
+    let args = [
+        "-append",
+        inject.as_str(),
+        "-trace",
+        "mps2_fpgaio_write",
+        "-trace",
+        "cmsdk_apb_watchdog_reset",
+    ];
+    let board = match QemuBoard::start_with(&elf, &args) {
+        Ok(b) => b,
+        Err(e) => panic!("starting qemu: {e}"),
+    };
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .expect("a tokio runtime");
+    let armed = std::panic::catch_unwind(AssertUnwindSafe(|| {
+        runtime.block_on(async {
+            tokio::time::timeout(Duration::from_secs(120), arm_until_the_link_ends(&board))
+                .await
+                .expect("armed within 120 s of wall time")
+        })
+    }));
+    // The firmware ends the run itself; the limit only keeps a broken fail-safe from hanging
+    // the test (QEMU is then killed and the status is None).
+    let (status, output) = board
+        .wait(Duration::from_secs(120))
+        .expect("waiting for qemu");
+    println!("QEMU ({status:?}) printed:\n{output}");
+    if let Err(panic) = armed {
+        std::panic::resume_unwind(panic);
+    }
+    Some(FaultRun {
+        status: status.and_then(|s| s.code()),
+        output,
+    })
+}
+
+/// Hello, Configure (link watchdog at its longest, so the board holds without a stream of
+/// commands), Arm PositionHold; then reads until the board's link ends.
+async fn arm_until_the_link_ends(board: &QemuBoard) {
+    let stream = board.connect().await.expect("connect to the board's UART");
+    let mut s = match BoardSession::connect(stream, BOARD_ID, REPLY).await {
+        Ok(s) => s,
+        Err(e) => panic!("handshake with the QEMU board: {e}"),
+    };
+    let config = BoardConfig {
+        watchdog_timeout_ms: 10_000,
+        reference: ReferenceMode::Hold,
+        ..board_config()
+    };
+    if let Err(e) = s.configure(&config).await {
+        panic!("configure: {e}");
+    }
+    let arm = s.arm(ArmMode::PositionHold).await.expect("send Arm");
+    let link = s.link();
+    let held = wait_for(link, |m| match m {
+        ToHost::Telemetry(t) if t.last_host_seq >= arm && t.mode == Mode::PositionHold => {
+            Some(t.tick)
+        }
+        _ => None,
+    })
+    .await;
+    println!("armed: PositionHold at servo tick {held}");
+    // Until QEMU closes the socket (the run ended) or the board goes silent (stalled).
+    while let Ok(Ok(_)) = tokio::time::timeout(REPLY, link.recv()).await {}
 }

@@ -15,8 +15,14 @@
 //! and device time runs several times faster than wall time, so a host process that is
 //! scheduled late on a loaded machine (2 s of device time passed before its first frame in
 //! one CI-like run) must not find the board gone.
+//!
+//! [`App::run`] calls its `fed` argument after every period: `main.rs` feeds the watchdog
+//! there ([`crate::watchdog`]), so any period that does not return stops the feed. An
+//! injected fault ([`crate::fault_injection`]) is forced at the start of a period, in this
+//! control path.
 
 use crate::exit::ExitReason;
+use crate::fault_injection::{Fault, Injection, Injector};
 use crate::plant::SimJoint;
 use embedded_hal_nb::serial::{Read, Write};
 use firmware::{Board, BoardIdentity};
@@ -61,6 +67,7 @@ pub struct App<S> {
     last_frame_period: u64,
     idle_periods: u64,
     first_frame_periods: u64,
+    injector: Injector,
 }
 
 impl<S: Read<u8> + Write<u8>> App<S> {
@@ -78,20 +85,33 @@ impl<S: Read<u8> + Write<u8>> App<S> {
             last_frame_period: 0,
             idle_periods: u64::from(IDLE_EXIT_S) * u64::from(hz),
             first_frame_periods: u64::from(FIRST_FRAME_S) * u64::from(hz),
+            injector: Injector::new(None, hz),
         }
     }
 
-    /// Runs until the host has been quiet for [`IDLE_EXIT_S`] of device time.
-    pub fn run(&mut self) -> ExitReason {
+    /// Forces `injection`'s fault when it is due (none: never).
+    pub fn inject(&mut self, injection: Option<Injection>) {
+        self.injector = Injector::new(injection, IDENTITY.current_loop_hz);
+    }
+
+    /// Runs until the host has been quiet for [`IDLE_EXIT_S`] of device time, calling `fed`
+    /// with the number of periods run after each period that returned.
+    pub fn run(&mut self, mut fed: impl FnMut(u64)) -> ExitReason {
         loop {
             if let Some(reason) = self.step() {
                 return reason;
             }
+            fed(self.board.ticks());
         }
     }
 
     /// One current-loop period; `Some` when the run is over.
     pub fn step(&mut self) -> Option<ExitReason> {
+        let now = self.board.ticks();
+        let enabled = self.outputs_enabled();
+        if let Some(fault) = self.injector.due(now, enabled) {
+            force(fault, now);
+        }
         self.receive();
         self.board.tick();
         if let Some(joint) = self.board.hardware_mut(0) {
@@ -104,6 +124,11 @@ impl<S: Read<u8> + Write<u8>> App<S> {
     /// The board (controller, current loop, emulated joint).
     pub fn board(&self) -> &Board<SimJoint, 1> {
         &self.board
+    }
+
+    /// Whether the power stage's outputs are enabled (the register, as it reads now).
+    pub fn outputs_enabled(&self) -> bool {
+        self.board.hardware(0).is_some_and(SimJoint::output_enabled)
     }
 
     /// The serial link.
@@ -167,6 +192,21 @@ impl<S: Read<u8> + Write<u8>> App<S> {
     }
 }
 
+/// Forces `fault` now (see [`crate::fault_injection::force`]).
+#[cfg(target_arch = "arm")]
+fn force(fault: Fault, period: u64) -> ! {
+    crate::fault_injection::force(fault, period)
+}
+
+/// Host builds (unit tests) can force only a panic.
+#[cfg(not(target_arch = "arm"))]
+fn force(fault: Fault, period: u64) -> ! {
+    match fault {
+        Fault::Panic => panic!("injected panic in current-loop period {period}"),
+        other => panic!("{other:?} can be forced only on the Cortex-M target"),
+    }
+}
+
 /// A decimal `u8` from a version string component, at compile time (0 if it is none).
 const fn parse_u8(s: &str) -> u8 {
     let bytes = s.as_bytes();
@@ -226,7 +266,8 @@ mod tests {
     }
 
     fn app() -> App<MemorySerial> {
-        let joint = crate::plant::new_joint().expect("default SimMotor parameters are valid");
+        let enable = crate::power_stage::OutputEnable::in_memory();
+        let joint = crate::plant::new_joint(enable).expect("default SimMotor parameters are valid");
         App::new(MemorySerial::default(), joint)
     }
 
@@ -368,7 +409,11 @@ mod tests {
         send(&mut app, 1, &ToBoard::Hello(hello));
         send(&mut app, 2, &ToBoard::Configure(config()));
         send(&mut app, 3, &ToBoard::Arm(ArmMode::PositionHold));
-        let reason = app.run();
+        let mut feeds = 0u64;
+        let reason = app.run(|periods| {
+            feeds += 1;
+            assert_eq!(periods, feeds, "fed once after every period");
+        });
         let msgs = received(&mut app);
         let modes: Vec<Mode> = msgs
             .iter()
@@ -380,6 +425,57 @@ mod tests {
         assert!(modes.contains(&Mode::PositionHold));
         assert_eq!(reason, ExitReason::HostQuietWhile(Mode::Timeout));
         assert_eq!(reason.status(), 2);
+    }
+
+    fn arm(app: &mut App<MemorySerial>) {
+        let hello = Hello {
+            protocol_version: PROTOCOL_VERSION,
+            schema_hash: SCHEMA_HASH,
+        };
+        send(app, 1, &ToBoard::Hello(hello));
+        send(app, 2, &ToBoard::Configure(config()));
+        send(app, 3, &ToBoard::Arm(ArmMode::PositionHold));
+    }
+
+    #[test]
+    fn arming_enables_the_outputs() {
+        let mut app = app();
+        assert!(!app.outputs_enabled());
+        arm(&mut app);
+        let armed = (0..2000).find(|_| {
+            assert_eq!(app.step(), None);
+            app.outputs_enabled()
+        });
+        println!("outputs enabled in period {armed:?}");
+        assert!(armed.is_some());
+    }
+
+    fn app_with(injection: Option<Injection>) -> App<MemorySerial> {
+        let mut app = app();
+        app.inject(injection);
+        app
+    }
+
+    #[test]
+    fn an_injection_waits_for_the_outputs_to_be_enabled() {
+        let mut app = app_with(Some(Injection {
+            fault: Fault::Panic,
+            after_ms: 0,
+        }));
+        for _ in 0..5000 {
+            assert_eq!(app.step(), None);
+        }
+    }
+
+    #[test]
+    #[should_panic(expected = "injected panic in current-loop period")]
+    fn an_injected_panic_comes_once_the_outputs_are_enabled() {
+        let mut app = app_with(Some(Injection {
+            fault: Fault::Panic,
+            after_ms: 5,
+        }));
+        arm(&mut app);
+        app.run(|_| {});
     }
 
     #[test]

@@ -3,9 +3,14 @@
 //! | status | meaning |
 //! |---|---|
 //! | 0 | the host went quiet for [`crate::IDLE_EXIT_S`] of device time while the board was Stopped: a clean end of session |
-//! | 1 | a panic (`panic-semihosting` prints the message and exits with `EXIT_FAILURE`) |
+//! | 1 | a panic: the handler turned the power stage off, printed the message and exited |
 //! | 2 | the host went quiet while the board was not Stopped (energised, Timeout or Fault) |
-//! | 3 | a HardFault or another unexpected exception |
+//! | 3 | a HardFault or another unexpected exception (power stage off first, as for a panic) |
+//! | 4 | the firmware started again after the watchdog reset the machine (the control loop had stopped; its NMI turned the power stage off): this run reports that and ends |
+//! | 5 | the semihosting command line has an `inject=` argument that is not `<panic\|hardfault\|stall>@<ms>` |
+//!
+//! A panic or HardFault ends the run at once, after the power stage is off: on QEMU nothing
+//! would follow but the watchdog's reset, which the stall shows.
 //!
 //! The status travels through the Arm semihosting call `SYS_EXIT_EXTENDED` (0x20) with the
 //! reason `ADS_Stopped_ApplicationExit` and the status as subcode, which QEMU returns as its
@@ -24,6 +29,10 @@ pub enum ExitReason {
     Panic,
     /// A HardFault or an unexpected exception.
     Exception,
+    /// The watchdog reset the machine (reported by the firmware's next start).
+    WatchdogReset,
+    /// An `inject=` argument that could not be parsed.
+    BadCommandLine,
 }
 
 impl ExitReason {
@@ -34,6 +43,8 @@ impl ExitReason {
             ExitReason::Panic => 1,
             ExitReason::HostQuietWhile(_) => 2,
             ExitReason::Exception => 3,
+            ExitReason::WatchdogReset => 4,
+            ExitReason::BadCommandLine => 5,
         }
     }
 }

@@ -8,9 +8,15 @@
 //!
 //! - [`uart`]: the CMSDK APB UART as an `embedded-hal-nb` serial port;
 //! - [`plant`]: the emulated joint (a [`sim_board::SimMotor`] whose PWM duties latch one
-//!   period late, as a timer's preload does) and its fixed parameters;
+//!   period late, as a timer's preload does, behind the power stage's output enable) and its
+//!   fixed parameters;
 //! - [`app`]: the main loop: receive, one current-loop period, transmit; and when to stop;
-//! - [`exit`]: the semihosting exit codes.
+//! - [`exit`]: the semihosting exit codes;
+//! - the fail-safe (as on the B-G431B-ESC1): [`power_stage`] (the bridge's output enable, a
+//!   register of the emulated machine), [`fail_safe`] (what every fault handler does first),
+//!   [`watchdog`] (the CMSDK watchdog the loop feeds), [`reset_cause`] (the record a watchdog
+//!   expiry leaves for the next start), [`fault_injection`] (`inject=` on the semihosting
+//!   command line, to test them).
 //!
 //! QEMU's timers are not accurate and it models no cycle counter, so the firmware is not
 //! paced by a timer: every loop iteration is one nominal current-loop period of device time,
@@ -21,8 +27,13 @@
 
 pub mod app;
 pub mod exit;
+pub mod fail_safe;
+pub mod fault_injection;
 pub mod plant;
+pub mod power_stage;
+pub mod reset_cause;
 pub mod uart;
+pub mod watchdog;
 
 pub use app::{App, FIRST_FRAME_S, IDENTITY, IDLE_EXIT_S};
 pub use exit::ExitReason;
