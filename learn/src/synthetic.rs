@@ -116,11 +116,12 @@ pub struct Sizes {
 }
 
 impl Sizes {
-    /// The paper's sizes with 7 joints and 50 primitives.
+    /// The paper's sizes with 7 joints and 50 primitives, at the paper preset's horizon
+    /// (`TrainConfig::paper().horizon`, 4 model steps).
     pub fn paper() -> Self {
         Self {
             joints: 7,
-            horizon: 1,
+            horizon: 4,
             primitives: 50,
             upper_layers: 10,
             upper_hidden: 80,
