@@ -761,15 +761,20 @@ async fn stream_until_diagnostics(
 /// Device time from the power stage's first enable to the injected fault, ms.
 const INJECT_AFTER_MS: u32 = 200;
 
-#[test]
-fn fail_safe_panic_leaves_the_power_stage_off() {
-    let Some(run) = fault_run("panic") else {
+/// A fault that ends the run in its handler: the outputs went off through the fault path,
+/// QEMU exited with `status`, the firmware printed every line of `printed`, and nothing reset.
+fn assert_fault_ends_in_its_handler(fault: &str, status: i32, printed: &[&str]) {
+    let Some(run) = fault_run(fault) else {
         return;
     };
     run.assert_outputs_enabled_then_disabled_by_the_fault_path();
-    assert_eq!(run.status, Some(1), "the panic exit status");
-    assert!(run.printed("injecting Panic in current-loop period"));
-    assert!(run.printed("power stage outputs disabled: injected panic in current-loop period"));
+    assert_eq!(run.status, Some(status), "the {fault} exit status");
+    for text in printed {
+        assert!(
+            run.printed(text),
+            "{fault}: the firmware did not print {text:?}"
+        );
+    }
     assert_eq!(
         run.watchdog_device_resets(),
         1,
@@ -778,19 +783,27 @@ fn fail_safe_panic_leaves_the_power_stage_off() {
 }
 
 #[test]
-fn fail_safe_hard_fault_leaves_the_power_stage_off() {
-    let Some(run) = fault_run("hardfault") else {
-        return;
-    };
-    run.assert_outputs_enabled_then_disabled_by_the_fault_path();
-    assert_eq!(run.status, Some(3), "the HardFault exit status");
-    assert!(run.printed("injecting HardFault in current-loop period"));
-    assert!(run.printed("HardFault at pc"));
-    assert!(run.printed("power stage outputs disabled"));
-    assert_eq!(
-        run.watchdog_device_resets(),
+fn fail_safe_panic_leaves_the_power_stage_off() {
+    assert_fault_ends_in_its_handler(
+        "panic",
         1,
-        "no reset: the run ended in the handler"
+        &[
+            "injecting Panic in current-loop period",
+            "power stage outputs disabled: injected panic in current-loop period",
+        ],
+    );
+}
+
+#[test]
+fn fail_safe_hard_fault_leaves_the_power_stage_off() {
+    assert_fault_ends_in_its_handler(
+        "hardfault",
+        3,
+        &[
+            "injecting HardFault in current-loop period",
+            "HardFault at pc",
+            "power stage outputs disabled",
+        ],
     );
 }
 
