@@ -9,9 +9,10 @@
 //! [`LinkOptions::missed_cycles_limit`] servo cycles past the last cycle it was in (on a
 //! lockstep rig a cycle is a tick: exactly that many cycles missed) is reported lost
 //! ([`LinkNote::Lost`]; an armed session stops both arms on it), once per silence; when it
-//! is heard from again it is sent Stop (not in an observe-only session). The clock is the boards' own, so a lockstep rig (it
-//! waits for the host: no cycle closes with a board missing unless the rig drops frames on
-//! purpose) and a slow host are judged the same as a wall-clock rig or hardware.
+//! is heard from again it is sent Stop (not in an observe-only session). The clock is the
+//! boards' own, so a lockstep rig (it waits for the host: no cycle closes with a board
+//! missing unless the rig drops frames on purpose) and a slow host are judged the same as a
+//! wall-clock rig or hardware.
 
 use crate::error::HostError;
 use crate::link::{
