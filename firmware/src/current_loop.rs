@@ -106,8 +106,10 @@ pub struct CurrentFeedback {
     /// stage's own duty limit ([`modulation_limit`] of `PhasePwm::DUTY_MAX`), so a duty the
     /// board would have to clip always shows here.
     pub voltage_limited: bool,
-    /// Latched fast trip: some |phase current| exceeded `current_max`, and the PWM was
-    /// disabled in that very period. Cleared only by a command with power Off.
+    /// Latched fast trip: some |phase current| exceeded `current_max`, or the stage's own
+    /// hardware trip fired (`PhasePwm::take_hardware_trip`), and the PWM was disabled in that
+    /// very period. Cleared only by a command with power Off while the hardware trip is no
+    /// longer active.
     pub over_current: bool,
     /// The gate driver reports a fault (passed through as read this period).
     pub gate_fault: bool,
@@ -284,7 +286,8 @@ impl CurrentLoop {
         }
         let [ia, ib, ic] = currents;
         let limit = self.current_max;
-        if ia.abs() > limit || ib.abs() > limit || ic.abs() > limit {
+        let hardware_trip = hw.take_hardware_trip();
+        if hardware_trip || ia.abs() > limit || ib.abs() > limit || ic.abs() > limit {
             hw.disable();
             self.tripped = true;
         }
@@ -515,6 +518,35 @@ mod tests {
         assert!(!current_loop.step(&mut hw, &off).over_current);
         current_loop.step(&mut hw, &DRIVE);
         assert!(hw.enabled);
+    }
+
+    #[test]
+    fn hardware_trip_latches_like_a_sampled_over_current() {
+        let mut hw = Scripted::new();
+        let mut current_loop = CurrentLoop::new();
+        current_loop.configure(&motor(), 10.0, 20_000.0);
+        current_loop.step(&mut hw, &DRIVE);
+        assert!(hw.enabled);
+        // The comparators fire although the sampled currents look normal.
+        hw.hardware_trip = true;
+        let feedback = current_loop.step(&mut hw, &DRIVE);
+        assert!(feedback.over_current && !hw.enabled);
+        hw.hardware_trip = false;
+        let feedback = current_loop.step(&mut hw, &DRIVE);
+        assert!(
+            feedback.over_current && !hw.enabled,
+            "latched while Drive is asked"
+        );
+        // Off while the protection is still active does not clear it.
+        hw.hardware_trip = true;
+        let off = CurrentCommand::default();
+        assert!(current_loop.step(&mut hw, &off).over_current);
+        assert!(current_loop.step(&mut hw, &DRIVE).over_current && !hw.enabled);
+        hw.hardware_trip = false;
+        assert!(!current_loop.step(&mut hw, &off).over_current);
+        current_loop.step(&mut hw, &DRIVE);
+        assert!(hw.enabled);
+        assert_eq!(hw.trips_taken, 7, "asked once per period");
     }
 
     #[test]

@@ -4,7 +4,8 @@
 //! joint order, then in the order below) and turns every power stage off.
 //!
 //! 1. measurements ([`measurement_fault`]): NonFinite (flagged by the current loop or a
-//!    NaN/∞ reading), OverTemperature, GateDriver, OverCurrent (the current loop's latched fast trip, or
+//!    NaN/∞ reading), OverTemperature, GateDriver, OverCurrent (the current loop's latched
+//!    fast trip, from a sampled phase current or the stage's hardware trip, or
 //!    `√(id² + iq²) > current_max`), BusOverVoltage, BusUnderVoltage, EncoderLoss;
 //! 2. motion ([`motion_fault`]): NonFinite angle / velocity, JointLimit, OverSpeed;
 //! 3. control ([`tracking_fault`], [`output_fault`]): TrackingError, a non-finite torque

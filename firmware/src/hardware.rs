@@ -27,6 +27,16 @@ pub trait PhasePwm {
     fn brake(&mut self);
     /// Whether the outputs are switching.
     fn is_enabled(&self) -> bool;
+    /// Whether the stage's own hardware protection has cut the outputs since the last call
+    /// (for example comparators on the phase currents wired to the PWM timer's break input),
+    /// acknowledging it. The current loop latches it as its over-current trip, exactly like a
+    /// sampled phase current above `current_max`; a protection that is still active reports
+    /// `true` again on the next call. Called once per current-loop period. Default: the stage
+    /// has no hardware trip.
+    #[inline(always)]
+    fn take_hardware_trip(&mut self) -> bool {
+        false
+    }
 }
 
 /// Phase-current sensing, sampled at the PWM centre.

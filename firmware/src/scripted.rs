@@ -21,6 +21,10 @@ pub struct Scripted<const DUTY_PERMILLE: u32 = 1000> {
     pub enabled: bool,
     /// Low sides on.
     pub braking: bool,
+    /// The stage's hardware trip is active (reported on every call while set).
+    pub hardware_trip: bool,
+    /// How many times the current loop asked for the hardware trip.
+    pub trips_taken: u32,
 }
 
 impl Scripted {
@@ -41,6 +45,8 @@ impl<const D: u32> Scripted<D> {
             duties: [0.5; 3],
             enabled: false,
             braking: false,
+            hardware_trip: false,
+            trips_taken: 0,
         }
     }
 }
@@ -64,6 +70,10 @@ impl<const D: u32> PhasePwm for Scripted<D> {
     }
     fn is_enabled(&self) -> bool {
         self.enabled
+    }
+    fn take_hardware_trip(&mut self) -> bool {
+        self.trips_taken += 1;
+        self.hardware_trip
     }
 }
 impl<const D: u32> CurrentSense for Scripted<D> {
