@@ -55,6 +55,38 @@ pub const ADC_TRIGGER_LEAD_TICKS: u16 = 13;
 /// modulation `2·0.94 − 1 = 0.88` of the circle, reporting `voltage_limited` there.
 pub const DUTY_MAX: f32 = 0.94;
 
+/// TIM1_BDTR.BK2F, the digital filter on break input 2 (the comparator over-current trip):
+/// 0b1000 samples at f_DTS/8 and needs 6 equal samples, 282 ns at 170 MHz (CKD = 0, so
+/// f_DTS is the timer clock; [`break_filter_ns`]). Long enough to ride through the ringing
+/// of a switching edge, short next to the 500 ns dead time; not tuned on hardware.
+pub const BREAK2_FILTER: u8 = 0b1000;
+
+/// How long a break input must stay active before it acts, for a BKF / BK2F `code` at
+/// `timer_hz` (f_DTS = timer clock), ns; 0 for no filter (RM0440 §28.6.20, TIMx_BDTR).
+pub const fn break_filter_ns(code: u8, timer_hz: u32) -> u32 {
+    // (divider of f_DTS, samples) for codes 0..=15.
+    const TABLE: [(u32, u32); 16] = [
+        (1, 0),
+        (1, 2),
+        (1, 4),
+        (1, 8),
+        (2, 6),
+        (2, 8),
+        (4, 6),
+        (4, 8),
+        (8, 6),
+        (8, 8),
+        (16, 5),
+        (16, 6),
+        (16, 8),
+        (32, 5),
+        (32, 6),
+        (32, 8),
+    ];
+    let (div, n) = TABLE[(code & 0xF) as usize];
+    ((div as u64 * n as u64 * 1_000_000_000) / timer_hz as u64) as u32
+}
+
 /// Servo (joint controller) rate the board starts with, Hz; Configure may change it.
 pub const SERVO_HZ_DEFAULT: u32 = 1_000;
 
@@ -154,6 +186,17 @@ mod tests {
             assert!(got <= ns + 100, "{got} ≫ {ns}");
         }
         assert_eq!(dead_time_dtg(500, SYSCLK_HZ), 85);
+    }
+
+    #[test]
+    fn break_filter_rides_through_edges_and_stays_short() {
+        let ns = break_filter_ns(BREAK2_FILTER, SYSCLK_HZ);
+        println!("BK2F {BREAK2_FILTER:#06b}: {ns} ns");
+        assert_eq!(ns, 282);
+        assert!(ns < DEAD_TIME_NS);
+        assert_eq!(break_filter_ns(0, SYSCLK_HZ), 0);
+        assert_eq!(break_filter_ns(0b1111, SYSCLK_HZ), 1505);
+        assert!(break_filter_ns(0b1001, SYSCLK_HZ) > ns);
     }
 
     #[test]

@@ -20,6 +20,7 @@ use crate::gpio::{Button, Led};
 use crate::heartbeat::ServoHeartbeat;
 use crate::link::Link;
 use crate::motor::Esc1Motor;
+use crate::over_current::BreakEvent;
 use crate::scaling;
 use crate::watchdog::Iwdg;
 use firmware::hardware::{BusVoltage, CurrentSense, Encoder, GateDriver, PhasePwm};
@@ -73,6 +74,13 @@ pub struct Exchange {
     pub ntc_raw: u16,
     /// Current-loop periods since the servo last ticked.
     pub heartbeat: ServoHeartbeat,
+    /// TIM1 break events since boot (the hardware over-current trip), as the current loop
+    /// counted them.
+    pub break_count: u32,
+    /// The latest TIM1 break event.
+    pub last_break: BreakEvent,
+    /// The hardware trip level in force, A (infinite when the trip is not armed).
+    pub hardware_trip_a: f32,
 }
 
 impl Exchange {
@@ -96,6 +104,12 @@ impl Exchange {
             encoder_reversed: false,
             ntc_raw: 0,
             heartbeat: ServoHeartbeat::new(),
+            break_count: 0,
+            last_break: BreakEvent {
+                flags: 0,
+                phases: 0,
+            },
+            hardware_trip_a: f32::INFINITY,
         }
     }
 }
@@ -130,10 +144,12 @@ impl CurrentLoopTask {
         }
     }
 
-    /// Applies the motor configuration (again): PI states cleared, turn count kept.
+    /// Applies the motor configuration (again): PI states cleared, turn count kept; the
+    /// comparator thresholds follow `current_max`.
     fn apply_config(&mut self) {
         if let Some((motor, current_max)) = &self.motor_config {
             self.stage.configure(motor, *current_max, PWM_HZ as f32);
+            self.motor.trip.set_current_max(*current_max);
         }
     }
 
@@ -146,7 +162,8 @@ impl CurrentLoopTask {
         let gate_fault = self.motor.fault();
         let over_temperature = self.motor.over_temperature();
         let limit = self.motor_config.map_or(0.0, |c| c.1);
-        let over = currents.iter().any(|i| i.is_nan() || i.abs() > limit);
+        let hardware_trip = self.motor.take_hardware_trip();
+        let over = hardware_trip || currents.iter().any(|i| i.is_nan() || i.abs() > limit);
         let angle = self.motor.angle();
         // The sweep turns the rotor: keep the multi-turn count following it.
         let rotor = self.stage.current_loop_mut().track_rotor(angle);
@@ -246,6 +263,9 @@ impl CurrentLoopTask {
             x.ticks_in_period = 0;
             x.ready = self.stage.end_period();
         }
+        x.break_count = self.motor.break_count;
+        x.last_break = self.motor.last_break;
+        x.hardware_trip_a = self.motor.trip.trip_current();
         x.encoder_indexed = self.motor.encoder.is_indexed();
         x.encoder_reversed = self.motor.encoder.is_reversed();
         x.ntc_raw = self.motor.sense.ntc_raw();
@@ -271,6 +291,9 @@ pub struct ServoTask {
     last_mode: Mode,
     last_over_temperature: bool,
     hot_raw: u16,
+    breaks_logged: u32,
+    break_periods: u32,
+    trip_logged: f32,
 }
 
 fn mode_name(m: Mode) -> &'static str {
@@ -299,6 +322,9 @@ impl ServoTask {
             last_mode: Mode::Stopped,
             last_over_temperature: false,
             hot_raw: scaling::ntc_raw_at(crate::board::OVER_TEMPERATURE_C),
+            breaks_logged: 0,
+            break_periods: 0,
+            trip_logged: f32::NAN,
         }
     }
 
@@ -355,7 +381,7 @@ impl ServoTask {
         } else {
             None
         };
-        let (report, calibrating, indexed, reversed, ntc_raw) = exchange.lock(|x| {
+        let (report, calibrating, indexed, reversed, ntc_raw, breaks) = exchange.lock(|x| {
             x.command = out[0];
             if let Some(c) = reconfigure {
                 x.reconfigure = Some(c);
@@ -371,8 +397,10 @@ impl ServoTask {
                 x.encoder_indexed,
                 x.encoder_reversed,
                 x.ntc_raw,
+                (x.break_count, x.last_break, x.hardware_trip_a),
             )
         });
+        self.log_breaks(breaks);
         let Self {
             controller, link, ..
         } = self;
@@ -417,6 +445,45 @@ impl ServoTask {
             self.ticks,
             controller.servo_hz(),
         ));
+    }
+}
+
+impl ServoTask {
+    /// Logs a TIM1 break episode (distinct from the software over-current trip, which the
+    /// core reports as the same OverCurrent fault) once when it starts and once when the
+    /// break flags stay clear again, and a changed hardware trip level.
+    fn log_breaks(&mut self, (count, event, trip_a): (u32, BreakEvent, f32)) {
+        let new_periods = count.wrapping_sub(self.breaks_logged);
+        self.breaks_logged = count;
+        if new_periods != 0 && self.break_periods == 0 {
+            if event.over_current() {
+                defmt::error!(
+                    "hardware over-current trip: TIM1 break 2 cut the bridge (comparators U/V/W high: {=u8:03b}); latched as OverCurrent, Stop clears it",
+                    event.phases
+                );
+            } else {
+                defmt::error!(
+                    "TIM1 break 1 cut the bridge (system break: {}, TIM1_SR {=u32:#x}); latched as OverCurrent, Stop clears it",
+                    event.system(),
+                    event.flags
+                );
+            }
+        } else if new_periods == 0 && self.break_periods != 0 {
+            defmt::warn!(
+                "TIM1 break flags clear again after {} current-loop periods",
+                self.break_periods
+            );
+        }
+        self.break_periods = if new_periods == 0 {
+            0
+        } else {
+            self.break_periods.saturating_add(new_periods)
+        };
+        // trip_logged starts as NaN, so the first level is logged too.
+        if trip_a != self.trip_logged {
+            self.trip_logged = trip_a;
+            defmt::info!("hardware over-current trip at {} A", trip_a);
+        }
     }
 }
 

@@ -17,6 +17,12 @@
 //! Op-amp set-up as NuttX `board_foc_setup` and ST's CubeMX project for this board:
 //! VINP0 input, PGA gain 16 with VINM0 as bias input (PGA_GAIN = 0b01011), high-speed mode,
 //! output routed internally to the ADC.
+//!
+//! At boot, before the injected sequences start, the op-amps' non-inverting inputs (PA1,
+//! PA7, PB0: also the over-current comparators' inputs, [`crate::over_current`]) are read
+//! with software-started regular conversions (ADC1 IN2, ADC2 IN4, ADC1 IN15; 640.5-cycle
+//! samples, since the pins are driven through the board's resistor network): their
+//! zero-current level sets the comparator thresholds.
 
 use crate::board::OFFSET_CALIBRATION_SAMPLES;
 use crate::bounded::wait_until;
@@ -33,13 +39,16 @@ const OPAMP_EN: u32 = 1;
 
 const SMP_6_5: u32 = 0b001;
 const SMP_24_5: u32 = 0b011;
+const SMP_640_5: u32 = 0b111;
 const JEXTSEL_TIM1_TRGO2: u32 = 8;
 const JEXTEN_RISING: u32 = 0b01;
 const ISR_ADRDY: u32 = 1 << 0;
+const ISR_EOC: u32 = 1 << 2;
 const ISR_JEOC: u32 = 1 << 5;
 const ISR_JEOS: u32 = 1 << 6;
 const IER_JEOSIE: u32 = 1 << 6;
 const CR_ADEN: u32 = 1 << 0;
+const CR_ADSTART: u32 = 1 << 2;
 const CR_JADSTART: u32 = 1 << 3;
 const CR_ADVREGEN: u32 = 1 << 28;
 const CR_ADCAL: u32 = 1 << 31;
@@ -66,6 +75,8 @@ pub enum FrontEndError {
     /// No injected sequence finished within [`SAMPLE_POLLS`] polls during the offset
     /// measurement (TIM1 trigger or ADC not running).
     NoSamples,
+    /// A regular conversion of a comparator input did not finish (ADC number).
+    ConversionTimeout(u8),
 }
 
 /// Polls of ADCAL / ADRDY. Calibration takes ≈ 116 ADC clocks (3 µs) and enabling a few;
@@ -75,11 +86,15 @@ const ADC_POLLS: u32 = 100_000;
 /// 50 µs (8500 cycles); 20 000 polls of at least 4 cycles are ≥ 9 periods.
 pub const SAMPLE_POLLS: u32 = 20_000;
 
+/// Regular conversions averaged per comparator input at boot (each 15.4 µs).
+pub const BIAS_SAMPLES: u32 = 64;
+
 /// The two ADCs and three op-amps, with the zero-current offsets measured at boot.
 pub struct AdcCurrentSense {
     adc1: ADC1,
     adc2: ADC2,
     offsets: [f32; 3],
+    comparator_bias: Result<[f32; 3], FrontEndError>,
     startup: Result<(), FrontEndError>,
 }
 
@@ -114,6 +129,46 @@ fn power_up(adc: &stm32g4::stm32g431::adc1::RegisterBlock, n: u8) -> Result<(), 
             .map_err(|_| FrontEndError::ReadyTimeout(n))?;
     }
     Ok(())
+}
+
+/// Sum of `samples` software-started regular conversions of `channel` (ADC `n`; the ADC is
+/// enabled, no regular conversion running).
+fn regular_sum(
+    adc: &stm32g4::stm32g431::adc1::RegisterBlock,
+    n: u8,
+    channel: u32,
+    samples: u32,
+) -> Result<u32, FrontEndError> {
+    set_sample_time(adc, channel, SMP_640_5);
+    // SAFETY: SQR1 with L = 0 (one conversion) and SQ1 = channel (bits 10:6), RM0440
+    // §21.7.11; ADSTART starts it (software trigger: CFGR.EXTEN = 0 at reset); EOC is
+    // write-1-to-clear.
+    unsafe {
+        adc.sqr1().write(|w| w.bits(channel << 6));
+    }
+    let mut sum = 0;
+    for _ in 0..samples {
+        // SAFETY: as above.
+        unsafe {
+            adc.isr().write(|w| w.bits(ISR_EOC));
+            adc.cr().modify(|r, w| w.bits(r.bits() | CR_ADSTART));
+        }
+        wait_until(ADC_POLLS, || adc.isr().read().bits() & ISR_EOC != 0)
+            .map_err(|_| FrontEndError::ConversionTimeout(n))?;
+        sum += adc.dr().read().bits() & 0xFFF;
+    }
+    Ok(sum)
+}
+
+/// The zero-current levels of the three comparator inputs (PA1, PA7, PB0), counts.
+fn measure_comparator_bias(
+    adc1: &stm32g4::stm32g431::adc1::RegisterBlock,
+    adc2: &stm32g4::stm32g431::adc1::RegisterBlock,
+) -> Result<[f32; 3], FrontEndError> {
+    let u = regular_sum(adc1, 1, 2, BIAS_SAMPLES)?;
+    let v = regular_sum(adc2, 2, 4, BIAS_SAMPLES)?;
+    let w = regular_sum(adc1, 1, 15, BIAS_SAMPLES)?;
+    Ok([u, v, w].map(|sum| scaling::offset_from_sum(sum, BIAS_SAMPLES)))
 }
 
 impl AdcCurrentSense {
@@ -152,6 +207,8 @@ impl AdcCurrentSense {
             opamp.opamp3_csr().write(|w| w.bits(OPAMP_CSR | OPAMP_EN));
         }
         let startup = power_up(&adc1, 1).and(power_up(&adc2, 2));
+        // The power stage is off (TIM1 idle): no shunt current.
+        let comparator_bias = startup.and_then(|()| measure_comparator_bias(&adc1, &adc2));
         set_sample_time(&adc1, 13, SMP_6_5);
         set_sample_time(&adc1, 1, SMP_24_5);
         set_sample_time(&adc1, 5, SMP_24_5);
@@ -169,6 +226,7 @@ impl AdcCurrentSense {
             adc1,
             adc2,
             offsets: [2048.0; 3],
+            comparator_bias,
             startup,
         }
     }
@@ -236,6 +294,12 @@ impl AdcCurrentSense {
     #[inline(always)]
     pub fn ntc_raw(&self) -> u16 {
         self.adc1.jdr(2).read().bits() as u16
+    }
+
+    /// The over-current comparators' zero-current inputs (U, V, W) measured at boot, ADC
+    /// counts, or why they could not be measured.
+    pub fn comparator_bias(&self) -> Result<[f32; 3], FrontEndError> {
+        self.comparator_bias
     }
 
     /// The zero-current offsets in use, counts.

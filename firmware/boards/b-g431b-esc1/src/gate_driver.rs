@@ -1,8 +1,8 @@
 //! Power-stage fault sensing. The L6387ED drivers have no fault output on this board, so what
 //! the control core sees is the board's own protection: over-temperature on the NTC
 //! (debounced, with hysteresis; the core's distinct OverTemperature fault) and, as the "gate
-//! driver fault", a start-up check that failed (implausible current-sense offsets, an ADC,
-//! clock or watchdog set-up that timed out).
+//! driver fault", a start-up check that failed (implausible current-sense offsets or
+//! over-current comparator inputs, an ADC, DAC, clock or watchdog set-up that timed out).
 
 use crate::board::{OVER_TEMPERATURE_C, OVER_TEMPERATURE_SAMPLES};
 use crate::scaling;

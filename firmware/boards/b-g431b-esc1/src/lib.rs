@@ -20,6 +20,7 @@ pub mod calibration;
 pub mod control;
 pub mod gate_driver;
 pub mod heartbeat;
+pub mod over_current;
 pub mod ring;
 pub mod scaling;
 pub mod watchdog;
@@ -28,6 +29,8 @@ pub mod watchdog;
 pub mod ccm;
 #[cfg(target_arch = "arm")]
 pub mod clocks;
+#[cfg(target_arch = "arm")]
+pub mod comparator_trip;
 #[cfg(target_arch = "arm")]
 pub mod current_sense;
 #[cfg(target_arch = "arm")]

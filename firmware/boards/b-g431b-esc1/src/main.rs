@@ -95,6 +95,7 @@ mod app {
     use super::{BOARD_ID, FIRMWARE_VERSION};
     use firmware::{BoardIdentity, Controller};
     use g431::board::{ENCODER_REVERSED, PWM_HZ};
+    use g431::comparator_trip::ComparatorTrip;
     use g431::control::{CurrentLoopTask, Exchange, ServoTask};
     use g431::current_sense::AdcCurrentSense;
     use g431::cycle_counter::DwtCycles;
@@ -150,7 +151,7 @@ mod app {
 
         let led = Led::configure();
         let button = Button::configure();
-        let pwm = Tim1Pwm::new(dp.TIM1, &dp.RCC);
+        let mut pwm = Tim1Pwm::new(dp.TIM1, &dp.RCC);
         let mut sense =
             AdcCurrentSense::new(dp.ADC1, dp.ADC2, &dp.ADC12_COMMON, &dp.OPAMP, &dp.RCC);
         match sense.calibrate_offsets() {
@@ -163,6 +164,43 @@ mod app {
                     o[0],
                     o[1],
                     o[2]
+                );
+                monitor.set_start_up_failed();
+            }
+        }
+        // The hardware over-current trip: comparator thresholds over the measured
+        // zero-current inputs, then routed to TIM1's break input 2.
+        let bias = match sense.comparator_bias() {
+            Ok(b) => {
+                defmt::info!(
+                    "over-current comparator inputs at zero current {} {} {} counts",
+                    b[0],
+                    b[1],
+                    b[2]
+                );
+                Some(b)
+            }
+            Err(e) => {
+                defmt::error!("over-current comparator inputs not measured: {}", e);
+                None
+            }
+        };
+        let (trip, armed) = ComparatorTrip::new(dp.DAC1, dp.DAC3, dp.COMP, &dp.RCC, bias);
+        match armed {
+            Ok(()) => {
+                pwm.route_comparators_to_break();
+                defmt::info!(
+                    "hardware over-current trip armed at {} A (DAC codes {} {} {}) until Configure",
+                    trip.trip_current(),
+                    trip.codes()[0],
+                    trip.codes()[1],
+                    trip.codes()[2]
+                );
+            }
+            Err(e) => {
+                defmt::error!(
+                    "hardware over-current trip not armed: {}; power stage stays off",
+                    e
                 );
                 monitor.set_start_up_failed();
             }
@@ -202,6 +240,9 @@ mod app {
             sense,
             encoder,
             monitor,
+            trip,
+            break_count: 0,
+            last_break: Default::default(),
         };
         (
             Shared {

@@ -1,9 +1,11 @@
 //! The board's one motor stage as the control core sees it: every hardware trait of
 //! `firmware::hardware`, delegated to the peripheral that provides it.
 
+use crate::comparator_trip::ComparatorTrip;
 use crate::current_sense::AdcCurrentSense;
 use crate::encoder::AbzEncoder;
 use crate::gate_driver::PowerStageMonitor;
+use crate::over_current::BreakEvent;
 use crate::pwm::Tim1Pwm;
 use firmware::hardware::{BusVoltage, CurrentSense, Encoder, EncoderError, GateDriver, PhasePwm};
 
@@ -17,6 +19,12 @@ pub struct Esc1Motor {
     pub encoder: AbzEncoder,
     /// Over-temperature and front-end faults.
     pub monitor: PowerStageMonitor,
+    /// The comparator over-current trip into TIM1's break input 2.
+    pub trip: ComparatorTrip,
+    /// TIM1 break events seen since boot (each period with a break flag set counts once).
+    pub break_count: u32,
+    /// The latest TIM1 break event.
+    pub last_break: BreakEvent,
 }
 
 impl PhasePwm for Esc1Motor {
@@ -41,6 +49,22 @@ impl PhasePwm for Esc1Motor {
     #[inline(always)]
     fn is_enabled(&self) -> bool {
         self.pwm.is_enabled()
+    }
+    /// A TIM1 break (the comparator over-current trip on BRK2, or a system break on BRK):
+    /// recorded with the comparators' outputs for the servo's log, and reported to the core.
+    #[inline(always)]
+    fn take_hardware_trip(&mut self) -> bool {
+        match self.pwm.take_break() {
+            Some(flags) => {
+                self.break_count = self.break_count.wrapping_add(1);
+                self.last_break = BreakEvent {
+                    flags,
+                    phases: self.trip.outputs(),
+                };
+                true
+            }
+            None => false,
+        }
     }
 }
 

@@ -9,15 +9,25 @@
 //! - Idle state (MOE = 0, OSSI = 1, OISx = OISxN = 0): every switch off, driven, not floating.
 //! - Brake: OC1..3 forced inactive with MOE = 1 → all low sides on (windings shorted).
 //! - Break (BKE = 1, active high, RM0440 Rev 4 §28.3.16): only the system break sources are
-//!   connected (the BKIN pin and the comparator inputs are off in TIMx_AF1): a core LOCKUP,
-//!   a flash double-ECC error ([`crate::fail_safe::lock_faults_to_break`]) and the clock
-//!   security system's failure event clear MOE in hardware. There is no comparator
-//!   over-current trip yet: see docs/flashing.md.
+//!   connected (the BKIN pin and the comparator inputs are off in TIMx_AF1, §28.6.27): a
+//!   core LOCKUP, a flash double-ECC error ([`crate::fail_safe::lock_faults_to_break`]) and
+//!   the clock security system's failure event clear MOE in hardware.
+//! - Break 2 (BK2E = 1, BK2P = 1 active high, BK2F = [`BREAK2_FILTER`], §28.6.20 TIMx_BDTR):
+//!   the hardware over-current trip. COMP1, COMP2 and COMP4 ([`crate::comparator_trip`]) are
+//!   routed to it in TIMx_AF2 (§28.6.28: BK2CMP1E, BK2CMP2E, BK2CMP4E, polarity bits
+//!   BK2CMPxP = 0, not inverted; the BKIN2 pin, BK2INE, off) by
+//!   [`Tim1Pwm::route_comparators_to_break`] once their thresholds are set. An active BRK2
+//!   forces every output to its inactive level and clears MOE in hardware (§28.3.16, "Using
+//!   the break and break2 functions"); MOE cannot be set again while it stays active.
+//!   [`Tim1Pwm::take_break`] reads and acknowledges the flags (SR.BIF, SR.B2IF, SR.SBIF,
+//!   §28.6.5) every period, and the control core latches its over-current fault from it.
 
 use crate::board::{
-    dead_time_dtg, ADC_TRIGGER_LEAD_TICKS, DEAD_TIME_NS, DUTY_MAX, SYSCLK_HZ, TIM1_ARR,
+    dead_time_dtg, ADC_TRIGGER_LEAD_TICKS, BREAK2_FILTER, DEAD_TIME_NS, DUTY_MAX, SYSCLK_HZ,
+    TIM1_ARR,
 };
 use crate::gpio::{self, Port, Pull};
+use crate::over_current::{SR_B2IF, SR_BIF, SR_SBIF};
 use firmware::hardware::PhasePwm;
 use stm32g4::stm32g431::{RCC, TIM1};
 
@@ -34,8 +44,17 @@ const BDTR_OSSR: u32 = 1 << 11;
 const BDTR_BKE: u32 = 1 << 12;
 const BDTR_BKP: u32 = 1 << 13;
 const BDTR_MOE: u32 = 1 << 15;
+const BDTR_BK2F_SHIFT: u32 = 20;
+const BDTR_BK2E: u32 = 1 << 24;
+const BDTR_BK2P: u32 = 1 << 25;
 /// TIMx_AF1.BKINE (reset value 1): the BKIN pin feeds the break input.
 const AF1_BKINE: u32 = 1 << 0;
+/// TIMx_AF2.BK2INE (reset value 1): the BKIN2 pin feeds break input 2.
+const AF2_BK2INE: u32 = 1 << 0;
+/// TIMx_AF2.BK2CMP1E | BK2CMP2E | BK2CMP4E: COMP1, COMP2 and COMP4 feed break input 2.
+const AF2_BK2CMP_U_V_W: u32 = (1 << 1) | (1 << 2) | (1 << 4);
+/// TIMx_AF2.BK2CMP1P..BK2CMP4P (bits 10..13): comparator polarities (kept 0, not inverted).
+const AF2_BK2CMP_POLARITIES: u32 = 0b1111 << 10;
 const CR2_MMS2_OC4REF: u32 = 0b0111 << 20;
 const EGR_UG: u32 = 1;
 
@@ -89,8 +108,22 @@ impl Tim1Pwm {
             // Break sources: the system break only (BKIN pin off; comparators are off at
             // reset). BKP = 1 so that the disconnected sources (low) never trip it.
             tim.af1().modify(|r, w| w.bits(r.bits() & !AF1_BKINE));
-            tim.bdtr()
-                .write(|w| w.bits(dtg | BDTR_OSSI | BDTR_OSSR | BDTR_BKE | BDTR_BKP));
+            // Break 2: nothing connected yet (BKIN2 pin off, comparators routed later),
+            // active high so that the unconnected inputs (low) never trip it.
+            tim.af2().modify(|r, w| {
+                w.bits(r.bits() & !(AF2_BK2INE | AF2_BK2CMP_U_V_W | AF2_BK2CMP_POLARITIES))
+            });
+            tim.bdtr().write(|w| {
+                w.bits(
+                    dtg | BDTR_OSSI
+                        | BDTR_OSSR
+                        | BDTR_BKE
+                        | BDTR_BKP
+                        | ((BREAK2_FILTER as u32) << BDTR_BK2F_SHIFT)
+                        | BDTR_BK2E
+                        | BDTR_BK2P,
+                )
+            });
             // Idle levels 0 (OISx = OISxN = 0); TRGO2 = OC4REF.
             tim.cr2().write(|w| w.bits(CR2_MMS2_OC4REF));
             tim.egr().write(|w| w.bits(EGR_UG));
@@ -129,6 +162,36 @@ impl Tim1Pwm {
                 r.bits() & !BDTR_MOE
             })
         });
+    }
+
+    /// Connects COMP1, COMP2 and COMP4 to break input 2 (TIMx_AF2), after clearing a stale
+    /// break flag: from here on a comparator output going high clears MOE in hardware. Call
+    /// once the comparators run with their thresholds set ([`crate::comparator_trip`]).
+    pub fn route_comparators_to_break(&mut self) {
+        // SAFETY: rc_w0 flags (writing 1 leaves a flag alone), then AF2's comparator enables.
+        unsafe {
+            self.tim
+                .sr()
+                .write(|w| w.bits(!(SR_BIF | SR_B2IF | SR_SBIF)));
+            self.tim
+                .af2()
+                .modify(|r, w| w.bits(r.bits() | AF2_BK2CMP_U_V_W));
+        }
+    }
+
+    /// TIM1's break flags that are set (SR.BIF, SR.B2IF with SR.SBIF), acknowledged: `Some`
+    /// when a break cut the outputs since the last call. The flags cannot be cleared while
+    /// their break input is still active (RM0440 §28.6.5), so a lasting over-current is
+    /// reported again on every call.
+    #[inline(always)]
+    pub fn take_break(&mut self) -> Option<u32> {
+        let flags = self.tim.sr().read().bits() & (SR_BIF | SR_B2IF | SR_SBIF);
+        if flags & (SR_BIF | SR_B2IF) == 0 {
+            return None;
+        }
+        // SAFETY: rc_w0 flags: zeros clear exactly the ones seen, ones leave the rest alone.
+        self.tim.sr().write(|w| unsafe { w.bits(!flags) });
+        Some(flags)
     }
 
     /// Whether TIM1's counter is counting down (second half of the period).
@@ -202,5 +265,10 @@ impl PhasePwm for Tim1Pwm {
 
     fn is_enabled(&self) -> bool {
         self.state == StageState::Drive
+    }
+
+    #[inline(always)]
+    fn take_hardware_trip(&mut self) -> bool {
+        self.take_break().is_some()
     }
 }

@@ -12,7 +12,8 @@
 //! The period: ÷4 prescaler and reload 15, i.e. 64 LSI cycles, 1.88 ms at the fastest LSI
 //! (34 kHz) to 2.17 ms at the slowest (29.5 kHz; DS12589 LSI characteristics, not measured
 //! here). Short, because while the current loop is stuck the bridge keeps applying the last
-//! duties with no software over-current trip; long enough (≥ 37 missed 50 µs periods) that
+//! duties with no software over-current trip (only the one-polarity comparator trip,
+//! [`crate::over_current`], still watches the current); long enough (≥ 37 missed 50 µs periods) that
 //! no legitimate delay of the highest-priority interrupt comes near it. The servo may run at
 //! only 100 Hz (`config::SERVO_HZ_MIN`): that is why the servo does not feed the watchdog
 //! itself, which would force a timeout above 10 ms.
