@@ -1,6 +1,7 @@
-//! The B-G431B-ESC1 board support: one file per peripheral, plus the board's pure
-//! arithmetic (scaling, calibration, dead time, baud) which also builds and is tested on the
-//! host.
+//! The B-G431B-ESC1 board support: one file per peripheral, plus what needs no register and
+//! so also builds and is tested on the host: the board's arithmetic (scaling, calibration,
+//! dead time, baud, the over-current trip's DAC codes) and the control glue of both loops
+//! ([`glue`]; `control` is its thin ARM side).
 //!
 //! Why RTIC 2 over the stm32g4 PAC (and not Embassy): the two loops are interrupt-driven,
 //! not async. RTIC 2 binds the current loop straight to the ADC end-of-injected-sequence
@@ -19,6 +20,7 @@ pub mod calibration;
 #[cfg(target_arch = "arm")]
 pub mod control;
 pub mod gate_driver;
+pub mod glue;
 pub mod heartbeat;
 pub mod over_current;
 pub mod ring;

@@ -96,11 +96,12 @@ mod app {
     use firmware::{BoardIdentity, Controller};
     use g431::board::{ENCODER_REVERSED, PWM_HZ};
     use g431::comparator_trip::ComparatorTrip;
-    use g431::control::{CurrentLoopTask, Exchange, ServoTask};
+    use g431::control::{CurrentLoopTask, ServoTask};
     use g431::current_sense::AdcCurrentSense;
     use g431::cycle_counter::DwtCycles;
     use g431::encoder::AbzEncoder;
     use g431::gate_driver::PowerStageMonitor;
+    use g431::glue::Exchange;
     use g431::gpio::{self, Button, Led};
     use g431::link::{Link, RX_LEN, TX_LEN};
     use g431::motor::Esc1Motor;
