@@ -15,6 +15,17 @@
 //!
 //! Frames are taken when their header's board id is ours or [`BROADCAST_BOARD_ID`]; others
 //! are ignored (several boards may share a bus).
+//!
+//! Settings and calibration: the controller holds the board's [`BoardSettings`] (loaded from
+//! its store at boot by the board, [`Controller::with_settings`]) and answers GetSettings;
+//! SetSettings and a finished calibration leave a write request
+//! ([`Controller::pending_store`]) that the board carries out in the background and confirms
+//! with [`Controller::store_finished`], which sends the answer. The id in frame headers is the
+//! one the board booted with (a new id takes effect at the next boot). Calibrate is checked
+//! here and handed to the board ([`Controller::take_calibration_start`]); while it runs Arm,
+//! Configure and SetSettings are refused, and Stop or AbortCalibration ask the board to abort
+//! it ([`Controller::calibration_abort_requested`]). Stored settings that were refused at boot
+//! ([`SettingsLoad::Refused`]) make Arm refused until valid settings are set.
 
 use crate::bilateral::{Side, SideState};
 use crate::config::{validate, BoardLimits, BOARD_LEVEL};
@@ -24,14 +35,17 @@ use crate::link::TxQueue;
 use crate::modes::{self, ArmRefusal};
 use crate::reference::{CommandError, StreamedReference};
 use crate::servo::{JointServo, Law};
+use crate::settings;
 use crate::telemetry::{LimitAccumulator, StreamSchedule};
 use crate::timing::LoopTimer;
 use crate::watchdog::Watchdog;
 use protocol::{
-    ArmMode, BoardConfig, ConfigField, ConfigRejection, ConfigureResult, Decoder, Diagnostics,
-    Fault, FaultCode, Frame, HelloAck, JointConfig, JointState, LimitFlags, LoopTiming, Mode,
-    MotorConfig, Pong, ReferenceMode, RejectReason, Telemetry, TimeoutAction, ToBoard, ToHost,
-    MAX_JOINTS, PROTOCOL_VERSION, SCHEMA_HASH,
+    ArmMode, BoardConfig, BoardSettings, CalibrationFailure, CalibrationReport, CalibrationRequest,
+    CalibrationResult, CalibrationStatus, CalibrationStep, ConfigField, ConfigRejection,
+    ConfigureResult, Decoder, Diagnostics, Fault, FaultCode, Frame, HelloAck, JointConfig,
+    JointState, LimitFlags, LoopTiming, Mode, MotorConfig, Pong, ReferenceMode, RejectReason,
+    SettingsField, SettingsLoad, SettingsOutcome, SettingsRejection, SettingsReport, Telemetry,
+    TimeoutAction, ToBoard, ToHost, MAX_JOINTS, PROTOCOL_VERSION, SCHEMA_HASH,
 };
 
 /// A frame with this board id in its header is for every board.
@@ -45,7 +59,8 @@ pub const DEFAULT_DIAGNOSTICS_DECIMATION: u16 = 10;
 /// Who the board is: fixed by its firmware build and hardware.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct BoardIdentity {
-    /// The id in every frame header this board sends (and accepts).
+    /// The id of a never-configured board (its factory default); stored settings replace
+    /// it (see [`Controller::board_id`]).
     pub board_id: u8,
     /// How many joints this board drives (≤ [`MAX_JOINTS`]).
     pub joint_count: u8,
@@ -80,6 +95,29 @@ struct Settings {
     timeout_action: TimeoutAction,
     reference: ReferenceMode,
     bus: BusLimits,
+}
+
+/// Where a calibration is, as the controller sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum CalibrationSession {
+    Idle,
+    /// Accepted, not yet taken by the board.
+    Requested(CalibrationRequest),
+    /// Taken by the board; `done` has a bit set per joint that finished.
+    Running {
+        done: u16,
+    },
+    /// Stop or AbortCalibration arrived while running: the board must abort.
+    Aborting,
+}
+
+/// What a pending settings write answers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum StoreReason {
+    /// A SetSettings: answer with a Settings report.
+    Set,
+    /// A finished calibration: answer with the joints' Done reports.
+    Calibration,
 }
 
 /// Whether a Hello has been received and whether it matched.
@@ -119,11 +157,33 @@ pub struct Controller {
     bus_voltage: f32,
     board_temperature: Option<f32>,
     refusals: RefusalCounters,
+    board_id: u8,
+    board_settings: BoardSettings,
+    settings_loaded: SettingsLoad,
+    settings_refused: bool,
+    pending_store: Option<(BoardSettings, StoreReason)>,
+    calibration: CalibrationSession,
+    calibration_step: [Option<CalibrationStep>; MAX_JOINTS],
+    calibration_done: [Option<CalibrationResult>; MAX_JOINTS],
 }
 
 impl Controller {
-    /// A controller for the board `identity`, Stopped and unconfigured.
+    /// A controller for a never-configured board `identity` (settings: [`settings::defaults`]
+    /// with the identity's id), Stopped and unconfigured.
     pub fn new(identity: BoardIdentity) -> Self {
+        let joints = usize::from(identity.joint_count).min(MAX_JOINTS);
+        let defaults = settings::defaults(identity.board_id, joints);
+        Self::with_settings(identity, defaults, SettingsLoad::NeverConfigured)
+    }
+
+    /// A controller for the board `identity` running on `board_settings`, which its store
+    /// gave as `loaded` at boot (see [`settings::load`]); the frame id is
+    /// `board_settings.board_id`.
+    pub fn with_settings(
+        identity: BoardIdentity,
+        board_settings: BoardSettings,
+        loaded: SettingsLoad,
+    ) -> Self {
         let joint_count = usize::from(identity.joint_count).min(MAX_JOINTS);
         let servo_hz = if identity.current_loop_hz.is_multiple_of(DEFAULT_SERVO_HZ) {
             DEFAULT_SERVO_HZ
@@ -178,6 +238,14 @@ impl Controller {
             bus_voltage: 0.0,
             board_temperature: None,
             refusals: RefusalCounters::default(),
+            board_id: board_settings.board_id,
+            board_settings,
+            settings_loaded: loaded,
+            settings_refused: matches!(loaded, SettingsLoad::Refused(_)),
+            pending_store: None,
+            calibration: CalibrationSession::Idle,
+            calibration_step: [None; MAX_JOINTS],
+            calibration_done: [None; MAX_JOINTS],
         }
     }
 
@@ -195,7 +263,7 @@ impl Controller {
     }
 
     fn handle_frame(&mut self, frame: Frame<ToBoard>) {
-        if frame.board_id != self.identity.board_id && frame.board_id != BROADCAST_BOARD_ID {
+        if frame.board_id != self.board_id && frame.board_id != BROADCAST_BOARD_ID {
             self.refusals.frames_for_other_boards =
                 self.refusals.frames_for_other_boards.saturating_add(1);
             return;
@@ -212,11 +280,12 @@ impl Controller {
                 let ack = HelloAck {
                     protocol_version: PROTOCOL_VERSION,
                     schema_hash: SCHEMA_HASH,
-                    board_id: self.identity.board_id,
+                    board_id: self.board_id,
                     joint_count: self.joint_count as u8,
                     firmware_version: self.identity.firmware_version,
                     current_loop_hz: self.identity.current_loop_hz,
                     servo_hz: self.settings.servo_hz,
+                    settings: self.settings_loaded,
                 };
                 self.send(&ToHost::HelloAck(ack));
             }
@@ -248,12 +317,87 @@ impl Controller {
                 let tick = self.tick;
                 self.send(&ToHost::Pong(Pong { nonce, tick }));
             }
+            ToBoard::Calibrate(request) => self.request_calibration(request),
+            ToBoard::AbortCalibration => self.abort_calibration(),
+            ToBoard::GetSettings => self.send_settings(SettingsOutcome::Read),
+            ToBoard::SetSettings(new) => self.set_settings(new),
+        }
+    }
+
+    fn send_settings(&mut self, outcome: SettingsOutcome) {
+        let report = SettingsReport {
+            loaded: self.settings_loaded,
+            outcome,
+            settings: self.board_settings.clone(),
+        };
+        self.send(&ToHost::Settings(report));
+    }
+
+    fn busy(&self) -> bool {
+        self.mode != Mode::Stopped
+            || self.pending_arm.is_some()
+            || self.calibration != CalibrationSession::Idle
+            || self.pending_store.is_some()
+    }
+
+    fn set_settings(&mut self, new: BoardSettings) {
+        if self.busy() {
+            let rejection = SettingsRejection {
+                joint: BOARD_LEVEL,
+                field: SettingsField::Mode,
+                reason: RejectReason::NotStopped,
+            };
+            return self.send_settings(SettingsOutcome::Rejected(rejection));
+        }
+        match settings::validate(&new, self.joint_count) {
+            Ok(()) => self.pending_store = Some((new, StoreReason::Set)),
+            Err(rejection) => self.send_settings(SettingsOutcome::Rejected(rejection)),
+        }
+    }
+
+    fn calibration_report(&mut self, joint: u8, status: CalibrationStatus) {
+        self.send(&ToHost::Calibration(CalibrationReport { joint, status }));
+    }
+
+    fn request_calibration(&mut self, request: CalibrationRequest) {
+        let failure = if self.busy() {
+            Some(CalibrationFailure::NotStopped)
+        } else if !self.configured {
+            Some(CalibrationFailure::NotConfigured)
+        } else {
+            let limit = self
+                .joints
+                .iter()
+                .flatten()
+                .map(|j| j.config().limits.current_max)
+                .fold(f32::INFINITY, |a, b| if b < a { b } else { a });
+            let ok = request.current.is_finite() && request.current > 0.0;
+            (!(ok && request.current <= limit)).then_some(CalibrationFailure::BadCurrent)
+        };
+        match failure {
+            Some(f) => self.calibration_report(BOARD_LEVEL, CalibrationStatus::Failed(f)),
+            None => {
+                self.calibration = CalibrationSession::Requested(request);
+                self.calibration_step = [None; MAX_JOINTS];
+                self.calibration_done = [None; MAX_JOINTS];
+            }
+        }
+    }
+
+    fn abort_calibration(&mut self) {
+        match self.calibration {
+            CalibrationSession::Idle | CalibrationSession::Aborting => {}
+            CalibrationSession::Requested(_) => {
+                self.calibration = CalibrationSession::Idle;
+                self.calibration_report(BOARD_LEVEL, CalibrationStatus::Aborted);
+            }
+            CalibrationSession::Running { .. } => self.calibration = CalibrationSession::Aborting,
         }
     }
 
     /// Validates and, if valid, applies `config`; the answer to send.
     fn configure(&mut self, config: &BoardConfig) -> ConfigureResult {
-        if self.mode != Mode::Stopped || self.pending_arm.is_some() {
+        if self.busy() {
             return ConfigureResult::Rejected(ConfigRejection {
                 joint: BOARD_LEVEL,
                 field: ConfigField::Mode,
@@ -292,6 +436,7 @@ impl Controller {
     }
 
     fn stop(&mut self) {
+        self.abort_calibration();
         self.mode = Mode::Stopped;
         self.fault = Fault::NONE;
         self.pending_arm = None;
@@ -307,7 +452,7 @@ impl Controller {
     }
 
     fn send(&mut self, msg: &ToHost) {
-        self.tx.push(self.identity.board_id, msg);
+        self.tx.push(self.board_id, msg);
     }
 
     // ----- servo ---------------------------------------------------------------------------
@@ -436,7 +581,14 @@ impl Controller {
 
     fn apply_arm(&mut self, request: ArmMode) {
         let hello = self.handshake == Handshake::Matched;
-        match modes::arm(self.mode, request, self.configured, hello) {
+        let decided = if self.calibration != CalibrationSession::Idle {
+            Err(ArmRefusal::Calibrating)
+        } else if self.settings_refused && !modes::is_latched(self.mode) {
+            Err(ArmRefusal::SettingsRefused)
+        } else {
+            modes::arm(self.mode, request, self.configured, hello)
+        };
+        match decided {
             Ok(mode) => {
                 if mode != self.mode || mode == Mode::PositionHold {
                     for servo in self.joints.iter_mut().flatten() {
@@ -523,7 +675,7 @@ impl Controller {
                 }
             }
         }
-        self.tx.push(self.identity.board_id, &self.telemetry_msg);
+        self.tx.push(self.board_id, &self.telemetry_msg);
     }
 
     // ----- link out, timing, accessors -----------------------------------------------------
@@ -655,5 +807,147 @@ impl Controller {
     /// Joint `joint`'s servo (observers, hold target), once configured.
     pub fn joint_servo(&self, joint: usize) -> Option<&JointServo> {
         self.joints.get(joint)?.as_ref()
+    }
+
+    // ----- settings and calibration (the board's side) -------------------------------------
+
+    /// The id in the frame headers this board sends and accepts (from the settings it
+    /// booted with).
+    pub fn board_id(&self) -> u8 {
+        self.board_id
+    }
+
+    /// The settings the board holds now (stored ones or defaults).
+    pub fn board_settings(&self) -> &BoardSettings {
+        &self.board_settings
+    }
+
+    /// What the board's store held at boot.
+    pub fn settings_loaded(&self) -> SettingsLoad {
+        self.settings_loaded
+    }
+
+    /// Settings the board must write to its store (then call
+    /// [`Controller::store_finished`]).
+    pub fn pending_store(&self) -> Option<&BoardSettings> {
+        self.pending_store.as_ref().map(|(s, _)| s)
+    }
+
+    /// The board wrote (`ok`) or failed to write the [`Controller::pending_store`] settings:
+    /// adopts them if written and sends the answer.
+    pub fn store_finished(&mut self, ok: bool) {
+        let Some((written, reason)) = self.pending_store.take() else {
+            return;
+        };
+        if ok {
+            self.board_settings = written;
+            self.settings_refused = false;
+        }
+        match reason {
+            StoreReason::Set => self.send_settings(if ok {
+                SettingsOutcome::Written
+            } else {
+                SettingsOutcome::StoreFailed
+            }),
+            StoreReason::Calibration => {
+                for j in 0..self.joint_count {
+                    if let Some(result) = self.calibration_done[j].take() {
+                        let status = if ok {
+                            CalibrationStatus::Done(result)
+                        } else {
+                            CalibrationStatus::Failed(CalibrationFailure::StoreFailed)
+                        };
+                        self.calibration_report(j as u8, status);
+                    }
+                }
+            }
+        }
+    }
+
+    /// A calibration the board should start now (taken once); `None` if none was asked for.
+    pub fn take_calibration_start(&mut self) -> Option<CalibrationRequest> {
+        match self.calibration {
+            CalibrationSession::Requested(request) => {
+                self.calibration = CalibrationSession::Running { done: 0 };
+                Some(request)
+            }
+            _ => None,
+        }
+    }
+
+    /// For boards that cannot calibrate: refuses a requested calibration with
+    /// [`CalibrationFailure::Unsupported`] (call it every servo tick).
+    pub fn refuse_calibration(&mut self) {
+        if self.take_calibration_start().is_some() {
+            self.calibration = CalibrationSession::Idle;
+            let failed = CalibrationStatus::Failed(CalibrationFailure::Unsupported);
+            self.calibration_report(BOARD_LEVEL, failed);
+        }
+    }
+
+    /// Whether a calibration is requested, running or aborting (the board drives the
+    /// calibrating joints itself meanwhile).
+    pub fn is_calibrating(&self) -> bool {
+        self.calibration != CalibrationSession::Idle
+    }
+
+    /// Whether the running calibration must be aborted (then call
+    /// [`Controller::calibration_aborted`]).
+    pub fn calibration_abort_requested(&self) -> bool {
+        self.calibration == CalibrationSession::Aborting
+    }
+
+    /// The board aborted the calibration (power stage off): sends the Aborted report.
+    pub fn calibration_aborted(&mut self) {
+        if self.calibration != CalibrationSession::Idle {
+            self.calibration = CalibrationSession::Idle;
+            self.calibration_report(BOARD_LEVEL, CalibrationStatus::Aborted);
+        }
+    }
+
+    /// Joint `joint`'s calibration is in `step`: reported when the step changes.
+    pub fn calibration_progress(&mut self, joint: usize, step: CalibrationStep) {
+        if joint < self.joint_count && self.calibration_step[joint] != Some(step) {
+            self.calibration_step[joint] = Some(step);
+            self.calibration_report(joint as u8, CalibrationStatus::Running(step));
+        }
+    }
+
+    /// Joint `joint`'s calibration finished with `result`. A success is stored in the
+    /// settings (and written, the Done report following the write); a failure is reported
+    /// at once. The session ends when every joint finished.
+    pub fn calibration_finished(
+        &mut self,
+        joint: usize,
+        result: Result<CalibrationResult, CalibrationFailure>,
+    ) {
+        let CalibrationSession::Running { done } = self.calibration else {
+            return;
+        };
+        if joint >= self.joint_count {
+            return;
+        }
+        match result {
+            Ok(r) => {
+                self.calibration_done[joint] = Some(r);
+                let mut next = match &self.pending_store {
+                    Some((s, _)) => s.clone(),
+                    None => self.board_settings.clone(),
+                };
+                if let Some(j) = next.joints.get_mut(joint) {
+                    j.encoder_direction = r.encoder_direction;
+                    j.calibration = Some(r);
+                }
+                self.pending_store = Some((next, StoreReason::Calibration));
+            }
+            Err(f) => self.calibration_report(joint as u8, CalibrationStatus::Failed(f)),
+        }
+        let done = done | (1 << joint);
+        let all = (1u16 << self.joint_count) - 1;
+        self.calibration = if done & all == all {
+            CalibrationSession::Idle
+        } else {
+            CalibrationSession::Running { done }
+        };
     }
 }

@@ -25,6 +25,7 @@ pub mod joint_stage;
 pub mod math;
 
 pub mod bilateral;
+pub mod calibration;
 pub mod config;
 pub mod controller;
 pub mod faults;
@@ -35,6 +36,7 @@ pub mod modes;
 pub mod observer;
 pub mod reference;
 pub mod servo;
+pub mod settings;
 pub mod telemetry;
 pub mod timing;
 pub mod velocity;

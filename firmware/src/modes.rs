@@ -24,6 +24,10 @@ pub enum ArmRefusal {
     NoMatchingHello,
     /// The board is in Timeout or Fault: Stop first.
     Latched,
+    /// A calibration is running (Stop aborts it).
+    Calibrating,
+    /// The stored settings were refused at boot; set valid settings first.
+    SettingsRefused,
 }
 
 /// The operating mode an [`ArmMode`] selects.

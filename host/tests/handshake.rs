@@ -52,6 +52,7 @@ fn ack(board_id: u8, schema_hash: u64, protocol_version: u8) -> HelloAck {
         firmware_version: [0, 1, 0],
         current_loop_hz: 20_000,
         servo_hz: 1000,
+        settings: protocol::SettingsLoad::NeverConfigured,
     }
 }
 

@@ -21,9 +21,11 @@
 //! | Command (host → board) | 7 | 124 | 126 | 42.0 % |
 //! | Telemetry (board → host) | 7 | 140 | 142 | 47.3 % |
 //! | Diagnostics (every 10 ticks by default) | – | 85 | 87 | 2.9 % |
-//! | HelloAck | – | 37 | 39 | once per session |
+//! | HelloAck | – | 42 | 44 | once per session |
 //! | Configure | 7 | 645 | 649 | once per session |
 //! | Configure | 8 ([`MAX_JOINTS`]) | 731 | 735 | once per session, ≤ [`MAX_FRAME`] |
+//! | Settings (board → host) | 8 | 283 | 286 | on request |
+//! | SetSettings (host → board) | 8 | 274 | 277 | on request |
 //!
 //! A UART is full duplex: commands and telemetry travel on separate wires, so each direction
 //! is budgeted against its own line, at most 50 % each (both together would be 89.3 % of one
@@ -63,3 +65,9 @@ pub use decoder::{DecodeError, Decoder, Frame, MessageSet};
 pub use frame::{encode, EncodeError, Encoder, MAX_FRAME};
 pub use message::*;
 pub use schema::{is_compatible, PROTOCOL_VERSION, SCHEMA_HASH};
+
+/// CRC-32/ISO-HDLC of `bytes` (the frame CRC: poly 0x04C11DB7 reflected, init and final XOR
+/// 0xFFFFFFFF); also what the firmware's stored settings block is checked with.
+pub fn crc32(bytes: &[u8]) -> u32 {
+    crc32::checksum(bytes)
+}

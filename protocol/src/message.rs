@@ -33,6 +33,20 @@ pub enum ToBoard {
     Command(Command),
     /// Link check; answered by [`ToHost::Pong`] with the same nonce.
     Ping(u32),
+    /// Starts a calibration of every joint of the board (only while Stopped, after an accepted
+    /// Configure); the board answers with [`ToHost::Calibration`] reports, one when each step
+    /// starts and one with the result. [`ToBoard::Stop`] aborts it, as does
+    /// [`ToBoard::AbortCalibration`].
+    Calibrate(CalibrationRequest),
+    /// Aborts a running calibration (power stage off); answered by an `Aborted` report.
+    AbortCalibration,
+    /// Asks for the board's stored settings; answered by [`ToHost::Settings`].
+    GetSettings,
+    /// Replaces the board's stored settings (only while Stopped and not calibrating); the
+    /// board validates them, writes them to its store and answers [`ToHost::Settings`]. Board
+    /// id, baud and encoder settings take effect at the next boot, a calibration at the next
+    /// Configure.
+    SetSettings(BoardSettings),
 }
 
 /// Board → host.
@@ -48,6 +62,12 @@ pub enum ToHost {
     ConfigureResult(ConfigureResult),
     /// Answer to [`ToBoard::Ping`].
     Pong(Pong),
+    /// Answer to [`ToBoard::GetSettings`] and [`ToBoard::SetSettings`]. (Kind 5 like
+    /// [`ToBoard::Calibrate`], whose 4-byte body no Settings body, ≥ 5 bytes, can be.)
+    Settings(SettingsReport),
+    /// Progress or result of a calibration ([`ToBoard::Calibrate`]). (Kind 6 like the
+    /// bodiless [`ToBoard::AbortCalibration`]; a report has ≥ 2 bytes.)
+    Calibration(CalibrationReport),
 }
 
 /// Handshake request. A board whose version or schema hash differs refuses to arm.
@@ -76,6 +96,9 @@ pub struct HelloAck {
     pub current_loop_hz: u32,
     /// Joint servo rate, Hz.
     pub servo_hz: u32,
+    /// What the board found in its settings store at boot; a board whose stored settings
+    /// were refused runs on its defaults and refuses to arm until new settings are set.
+    pub settings: SettingsLoad,
 }
 
 /// The energised modes a host can ask for.
@@ -504,4 +527,202 @@ pub struct Pong {
     pub nonce: u32,
     /// Servo ticks since boot when the Ping was handled.
     pub tick: u32,
+}
+
+/// Start of a calibration.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Schema)]
+pub struct CalibrationRequest {
+    /// Test current driven through the windings while measuring, A (> 0, at most the
+    /// configured `current_max`); the voltage is chosen from the configured resistance.
+    pub current: f32,
+}
+
+/// One calibration report: which joint and how far it got.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Schema)]
+pub struct CalibrationReport {
+    /// Joint index on the board (255: the whole board, e.g. for a refused start).
+    pub joint: u8,
+    /// Where the calibration is.
+    pub status: CalibrationStatus,
+}
+
+/// The state of a calibration.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Schema)]
+pub enum CalibrationStatus {
+    /// This step has started.
+    Running(CalibrationStep),
+    /// Finished; the result is stored in the board's settings.
+    Done(CalibrationResult),
+    /// Ended without a result; the power stage is off.
+    Failed(CalibrationFailure),
+    /// Aborted by Stop or AbortCalibration; the power stage is off.
+    Aborted,
+}
+
+/// The steps of a calibration, in order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Schema)]
+pub enum CalibrationStep {
+    /// Power stage off: the current-sense zero of each phase is averaged.
+    CurrentOffsets,
+    /// A fixed voltage vector at electrical angle 0: the rotor locks, the current settles.
+    Resistance,
+    /// The vector turns one electrical turn forward: encoder direction and offset.
+    Encoder,
+    /// A voltage step along the locked d axis: the current's rise time gives L.
+    Inductance,
+}
+
+/// What a calibration measured on one joint.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Schema)]
+pub struct CalibrationResult {
+    /// Current-sense zero of phases a, b, c with the power stage off, A.
+    pub current_offsets: [f32; 3],
+    /// Electrical angle at encoder zero (after `encoder_direction` is applied), rad in
+    /// `0..TAU` (`MotorConfig::encoder_offset`).
+    pub encoder_offset: f32,
+    /// +1 if the encoder counts the way the field turns, −1 if it counts against it.
+    pub encoder_direction: i8,
+    /// Phase resistance, Ω.
+    pub resistance: f32,
+    /// Phase inductance, H.
+    pub inductance: f32,
+}
+
+/// Why a calibration failed.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Schema)]
+pub enum CalibrationFailure {
+    /// Calibrate arrived while energised, or while another calibration ran.
+    NotStopped,
+    /// No Configure accepted yet (pole pairs, resistance and current limit unknown).
+    NotConfigured,
+    /// The requested test current is not finite, ≤ 0 or above `current_max`.
+    BadCurrent,
+    /// A current-sense offset above the plausible range (the value, A).
+    OffsetTooLarge(f32),
+    /// The current did not rise with the applied voltage (open winding, stage off); the
+    /// measured current, A.
+    NoCurrent(f32),
+    /// The rotor did not follow the field (blocked, or too little current).
+    NoMotion,
+    /// The sweep implies another number of pole pairs (the measured value).
+    PolePairMismatch(f32),
+    /// The current rose too fast to measure its time constant at the loop rate.
+    InductanceUnmeasurable,
+    /// The encoder failed during the calibration.
+    EncoderFailed,
+    /// A phase current above `current_max`, the gate driver or a non-finite value stopped it.
+    Fault(FaultCode),
+    /// The result could not be written to the settings store.
+    StoreFailed,
+    /// This board cannot run the calibration (an emulated board without a current loop, or
+    /// a board whose firmware does not implement it).
+    Unsupported,
+}
+
+/// The board's own settings, kept in its store (flash on a real board) across power cycles.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Schema)]
+pub struct BoardSettings {
+    /// The id in every frame header the board sends and accepts (not 255, the broadcast id).
+    pub board_id: u8,
+    /// UART baud rate of the link, bit/s (8N1).
+    pub baud: u32,
+    /// One entry per joint; its length must equal the board's joint count.
+    pub joints: Joints<JointSettings>,
+}
+
+/// One joint's stored settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Schema)]
+pub struct JointSettings {
+    /// Encoder counts per mechanical revolution (x4 quadrature counts for an ABZ encoder;
+    /// ignored by boards with an absolute encoder).
+    pub encoder_counts: u32,
+    /// +1: the encoder's angle is used as read; −1: it is reversed before use.
+    pub encoder_direction: i8,
+    /// The latest calibration's result, used at the next Configure in place of the
+    /// configuration's `encoder_offset`, `resistance` and `inductance`; `None`: the
+    /// configuration's values are used.
+    pub calibration: Option<CalibrationResult>,
+}
+
+/// What a board found in its settings store at boot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Schema)]
+pub enum SettingsLoad {
+    /// Valid stored settings, in use.
+    Stored,
+    /// The store was empty (erased): the board runs on its documented defaults.
+    NeverConfigured,
+    /// The store held something invalid: the board runs on its defaults and refuses to arm
+    /// until new settings are set.
+    Refused(SettingsFault),
+}
+
+/// Why stored settings were refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Schema)]
+pub enum SettingsFault {
+    /// The block does not start with the settings magic number.
+    BadMagic,
+    /// The block was written by another settings format version (the version found).
+    WrongVersion(u16),
+    /// The stored length does not fit the block (the length found, bytes).
+    BadLength(u16),
+    /// The CRC-32 over the block does not match.
+    BadCrc,
+    /// The block's CRC matched but its body does not decode.
+    Malformed,
+    /// The block decodes but a field is invalid.
+    Invalid(SettingsRejection),
+    /// The store could not be read.
+    ReadFailed,
+}
+
+/// Why settings were refused: which joint, which field, what was wrong.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Schema)]
+pub struct SettingsRejection {
+    /// Joint index, or 255 for a board-level field.
+    pub joint: u8,
+    /// The offending field.
+    pub field: SettingsField,
+    /// What was wrong with it.
+    pub reason: RejectReason,
+}
+
+/// A field of [`BoardSettings`] / [`JointSettings`], named in rejections.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Schema)]
+#[allow(missing_docs)]
+pub enum SettingsField {
+    BoardId,
+    Baud,
+    JointCount,
+    EncoderCounts,
+    EncoderDirection,
+    CurrentOffsets,
+    EncoderOffset,
+    Resistance,
+    Inductance,
+    /// SetSettings arrived while energised or calibrating.
+    Mode,
+}
+
+/// Answer to GetSettings / SetSettings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Schema)]
+pub struct SettingsReport {
+    /// What the board found in its store at boot.
+    pub loaded: SettingsLoad,
+    /// What became of the request this answers.
+    pub outcome: SettingsOutcome,
+    /// The settings the board holds now: stored ones, or its defaults.
+    pub settings: BoardSettings,
+}
+
+/// What became of a settings request.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Schema)]
+pub enum SettingsOutcome {
+    /// GetSettings: nothing changed.
+    Read,
+    /// SetSettings: validated and written to the store.
+    Written,
+    /// SetSettings refused; the previous settings stay.
+    Rejected(SettingsRejection),
+    /// SetSettings valid but the store failed to write; the previous settings stay.
+    StoreFailed,
 }

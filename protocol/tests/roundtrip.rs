@@ -149,10 +149,10 @@ fn encode_refuses_short_buffers_without_panicking() {
 
 #[test]
 fn kinds_match_the_message_enums() {
-    assert_eq!(<ToBoard as MessageSet>::KINDS, 6);
-    assert_eq!(<ToHost as MessageSet>::KINDS, 5);
-    assert_eq!(to_board_samples().len(), 6);
-    assert_eq!(to_host_samples().len(), 5);
+    assert_eq!(<ToBoard as MessageSet>::KINDS, 10);
+    assert_eq!(<ToHost as MessageSet>::KINDS, 7);
+    assert_eq!(to_board_samples().len(), 10);
+    assert_eq!(to_host_samples().len(), 7);
 }
 
 /// A message of `len` raw bytes 0xAA (postcard writes a tuple of u8 as the bytes).

@@ -111,6 +111,40 @@ fn worst_hello_ack() -> ToHost {
         firmware_version: [0xFF; 3],
         current_loop_hz: u32::MAX,
         servo_hz: u32::MAX,
+        settings: SettingsLoad::Refused(SettingsFault::WrongVersion(u16::MAX)),
+    })
+}
+
+fn worst_settings(n: usize) -> BoardSettings {
+    BoardSettings {
+        board_id: 0xFF,
+        baud: u32::MAX,
+        joints: (0..n)
+            .map(|_| JointSettings {
+                encoder_counts: u32::MAX,
+                encoder_direction: -1,
+                calibration: Some(CalibrationResult {
+                    current_offsets: [F; 3],
+                    encoder_offset: F,
+                    encoder_direction: -1,
+                    resistance: F,
+                    inductance: F,
+                }),
+            })
+            .collect(),
+    }
+}
+
+fn worst_settings_report(n: usize) -> ToHost {
+    let rejection = SettingsRejection {
+        joint: 0xFF,
+        field: SettingsField::Mode,
+        reason: RejectReason::NotStopped,
+    };
+    ToHost::Settings(SettingsReport {
+        loaded: SettingsLoad::Refused(SettingsFault::Invalid(rejection)),
+        outcome: SettingsOutcome::Rejected(rejection),
+        settings: worst_settings(n),
     })
 }
 
@@ -165,13 +199,15 @@ fn worst_configure(n: usize) -> ToBoard {
 }
 
 /// The table in the crate docs (src/lib.rs): (frame, raw bytes, wire bytes).
-const DOC_TABLE: [(&str, usize, usize); 6] = [
+const DOC_TABLE: [(&str, usize, usize); 8] = [
     ("Command, 7 joints", 124, 126),
     ("Telemetry, 7 joints", 140, 142),
     ("Diagnostics", 85, 87),
-    ("HelloAck", 37, 39),
+    ("HelloAck", 42, 44),
     ("Configure, 7 joints", 645, 649),
     ("Configure, 8 joints", 731, 735),
+    ("Settings, 8 joints", 283, 286),
+    ("SetSettings, 8 joints", 274, 277),
 ];
 
 #[test]
@@ -183,6 +219,8 @@ fn worst_case_sizes_match_the_crate_docs() {
         sizes(&worst_hello_ack()),
         sizes(&worst_configure(7)),
         sizes(&worst_configure(MAX_JOINTS)),
+        sizes(&worst_settings_report(MAX_JOINTS)),
+        sizes(&ToBoard::SetSettings(worst_settings(MAX_JOINTS))),
     ];
     for ((name, raw, wire), (m_raw, m_wire)) in DOC_TABLE.iter().zip(measured) {
         println!("{name:<22} raw {m_raw:>4} B, wire {m_wire:>4} B (docs: {raw}, {wire})");

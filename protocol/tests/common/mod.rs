@@ -140,7 +140,121 @@ pub fn to_board() -> impl Strategy<Value = ToBoard> {
         Just(ToBoard::Stop),
         joints(joint_command()).prop_map(|joints| ToBoard::Command(Command { joints })),
         any::<u32>().prop_map(ToBoard::Ping),
+        any_f32().prop_map(|current| ToBoard::Calibrate(CalibrationRequest { current })),
+        Just(ToBoard::AbortCalibration),
+        Just(ToBoard::GetSettings),
+        board_settings().prop_map(ToBoard::SetSettings),
     ]
+}
+
+pub fn calibration_result() -> impl Strategy<Value = CalibrationResult> {
+    (
+        [any_f32(), any_f32(), any_f32()],
+        any_f32(),
+        any::<i8>(),
+        (any_f32(), any_f32()),
+    )
+        .prop_map(
+            |(current_offsets, encoder_offset, encoder_direction, (resistance, inductance))| {
+                CalibrationResult {
+                    current_offsets,
+                    encoder_offset,
+                    encoder_direction,
+                    resistance,
+                    inductance,
+                }
+            },
+        )
+}
+
+pub fn board_settings() -> impl Strategy<Value = BoardSettings> {
+    let joint = (
+        any::<u32>(),
+        any::<i8>(),
+        proptest::option::of(calibration_result()),
+    )
+        .prop_map(
+            |(encoder_counts, encoder_direction, calibration)| JointSettings {
+                encoder_counts,
+                encoder_direction,
+                calibration,
+            },
+        );
+    (any::<u8>(), any::<u32>(), joints(joint)).prop_map(|(board_id, baud, joints)| BoardSettings {
+        board_id,
+        baud,
+        joints,
+    })
+}
+
+pub fn settings_rejection() -> impl Strategy<Value = SettingsRejection> {
+    (
+        any::<u8>(),
+        unit_variant::<SettingsField>(),
+        unit_variant::<RejectReason>(),
+    )
+        .prop_map(|(joint, field, reason)| SettingsRejection {
+            joint,
+            field,
+            reason,
+        })
+}
+
+pub fn settings_load() -> impl Strategy<Value = SettingsLoad> {
+    let fault = prop_oneof![
+        Just(SettingsFault::BadMagic),
+        any::<u16>().prop_map(SettingsFault::WrongVersion),
+        any::<u16>().prop_map(SettingsFault::BadLength),
+        Just(SettingsFault::BadCrc),
+        Just(SettingsFault::Malformed),
+        settings_rejection().prop_map(SettingsFault::Invalid),
+        Just(SettingsFault::ReadFailed),
+    ];
+    prop_oneof![
+        Just(SettingsLoad::Stored),
+        Just(SettingsLoad::NeverConfigured),
+        fault.prop_map(SettingsLoad::Refused),
+    ]
+}
+
+pub fn calibration_report() -> impl Strategy<Value = CalibrationReport> {
+    let failure = prop_oneof![
+        Just(CalibrationFailure::NotStopped),
+        Just(CalibrationFailure::NotConfigured),
+        Just(CalibrationFailure::BadCurrent),
+        any_f32().prop_map(CalibrationFailure::OffsetTooLarge),
+        any_f32().prop_map(CalibrationFailure::NoCurrent),
+        Just(CalibrationFailure::NoMotion),
+        any_f32().prop_map(CalibrationFailure::PolePairMismatch),
+        Just(CalibrationFailure::InductanceUnmeasurable),
+        Just(CalibrationFailure::EncoderFailed),
+        unit_variant::<FaultCode>().prop_map(CalibrationFailure::Fault),
+        Just(CalibrationFailure::StoreFailed),
+        Just(CalibrationFailure::Unsupported),
+    ];
+    let status = prop_oneof![
+        unit_variant::<CalibrationStep>().prop_map(CalibrationStatus::Running),
+        calibration_result().prop_map(CalibrationStatus::Done),
+        failure.prop_map(CalibrationStatus::Failed),
+        Just(CalibrationStatus::Aborted),
+    ];
+    (any::<u8>(), status).prop_map(|(joint, status)| CalibrationReport { joint, status })
+}
+
+pub fn settings_report() -> impl Strategy<Value = SettingsReport> {
+    let outcome = prop_oneof![
+        Just(SettingsOutcome::Read),
+        Just(SettingsOutcome::Written),
+        settings_rejection().prop_map(SettingsOutcome::Rejected),
+        Just(SettingsOutcome::StoreFailed),
+    ];
+    (settings_load(), outcome, board_settings()).prop_map(|(loaded, outcome, settings)| {
+        SettingsReport {
+            loaded,
+            outcome,
+            settings,
+        }
+    })
 }
 
 pub fn link_counters() -> impl Strategy<Value = LinkCounters> {
@@ -184,9 +298,10 @@ pub fn to_host() -> impl Strategy<Value = ToHost> {
         any::<[u8; 2]>(),
         any::<[u8; 3]>(),
         any::<[u32; 2]>(),
+        settings_load(),
     )
         .prop_map(
-            |(protocol_version, schema_hash, ids, firmware_version, rates)| HelloAck {
+            |(protocol_version, schema_hash, ids, firmware_version, rates, settings)| HelloAck {
                 protocol_version,
                 schema_hash,
                 board_id: ids[0],
@@ -194,6 +309,7 @@ pub fn to_host() -> impl Strategy<Value = ToHost> {
                 firmware_version,
                 current_loop_hz: rates[0],
                 servo_hz: rates[1],
+                settings,
             },
         );
     let diagnostics = (
@@ -239,6 +355,8 @@ pub fn to_host() -> impl Strategy<Value = ToHost> {
         diagnostics.prop_map(ToHost::Diagnostics),
         configure_result.prop_map(ToHost::ConfigureResult),
         (any::<u32>(), any::<u32>()).prop_map(|(nonce, tick)| ToHost::Pong(Pong { nonce, tick })),
+        settings_report().prop_map(ToHost::Settings),
+        calibration_report().prop_map(ToHost::Calibration),
     ]
 }
 
@@ -406,7 +524,37 @@ pub fn to_board_samples() -> Vec<ToBoard> {
         ToBoard::Stop,
         ToBoard::Command(command(7)),
         ToBoard::Ping(0xDEAD_BEEF),
+        ToBoard::Calibrate(CalibrationRequest { current: 2.0 }),
+        ToBoard::AbortCalibration,
+        ToBoard::GetSettings,
+        ToBoard::SetSettings(settings_sample(1)),
     ]
+}
+
+/// Board settings with `n` joints, the first one calibrated.
+pub fn settings_sample(n: usize) -> BoardSettings {
+    BoardSettings {
+        board_id: 3,
+        baud: 2_000_000,
+        joints: (0..n)
+            .map(|i| JointSettings {
+                encoder_counts: 4000,
+                encoder_direction: 1,
+                calibration: (i == 0).then_some(calibration_sample()),
+            })
+            .collect(),
+    }
+}
+
+/// A plausible calibration result.
+pub fn calibration_sample() -> CalibrationResult {
+    CalibrationResult {
+        current_offsets: [0.01, -0.02, 0.005],
+        encoder_offset: 1.25,
+        encoder_direction: -1,
+        resistance: 0.51,
+        inductance: 0.31e-3,
+    }
 }
 
 /// One board → host message of every variant (Telemetry with 7 joints).
@@ -420,6 +568,7 @@ pub fn to_host_samples() -> Vec<ToHost> {
             firmware_version: [0, 1, 0],
             current_loop_hz: 20_000,
             servo_hz: 1000,
+            settings: SettingsLoad::Stored,
         }),
         ToHost::Telemetry(telemetry_sample(7)),
         ToHost::Diagnostics(Diagnostics {
@@ -447,6 +596,15 @@ pub fn to_host_samples() -> Vec<ToHost> {
         ToHost::Pong(Pong {
             nonce: 0xDEAD_BEEF,
             tick: 5001,
+        }),
+        ToHost::Settings(SettingsReport {
+            loaded: SettingsLoad::Refused(SettingsFault::WrongVersion(7)),
+            outcome: SettingsOutcome::Written,
+            settings: settings_sample(1),
+        }),
+        ToHost::Calibration(CalibrationReport {
+            joint: 0,
+            status: CalibrationStatus::Done(calibration_sample()),
         }),
     ]
 }
