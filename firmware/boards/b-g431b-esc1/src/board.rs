@@ -90,19 +90,13 @@ pub const fn break_filter_ns(code: u8, timer_hz: u32) -> u32 {
 /// Servo (joint controller) rate the board starts with, Hz; Configure may change it.
 pub const SERVO_HZ_DEFAULT: u32 = 1_000;
 
-/// Link baud rate on USART2 ↔ ST-LINK virtual COM port. 2 Mbaud divides 170 MHz exactly
-/// (BRR = 85, 0 % error).
-pub const LINK_BAUD: u32 = 2_000_000;
-
-/// Encoder counts per mechanical revolution in x4 quadrature (an AS5047P's ABI output at its
-/// factory setting of 1000 pulses per revolution gives 4000).
-pub const ENCODER_CPR: u32 = 4000;
+/// The board id of a never-configured board (stored settings replace it; see
+/// `firmware::settings`). The link baud rate, encoder counts and direction come from the
+/// stored settings too (`firmware::settings::DEFAULT_BAUD`, `DEFAULT_ENCODER_COUNTS`, +1).
+pub const FACTORY_BOARD_ID: u8 = 1;
 /// Counts of slack allowed between successive index pulses before the encoder is declared
 /// broken (edge jitter between Z and A/B is one or two counts).
 pub const ENCODER_INDEX_TOLERANCE: u32 = 4;
-/// Whether the encoder counts backwards relative to the motor's electrical rotation (what the
-/// calibration routine reports; set it, or swap two motor leads, after a first spin).
-pub const ENCODER_REVERSED: bool = false;
 
 /// Board over-temperature threshold on the NTC, °C.
 pub const OVER_TEMPERATURE_C: f32 = 85.0;
@@ -200,9 +194,10 @@ mod tests {
     }
 
     #[test]
-    fn link_baud_divides_exactly() {
-        let brr = usart_brr(SYSCLK_HZ, LINK_BAUD);
-        let err = usart_baud_error_ppm(SYSCLK_HZ, LINK_BAUD);
+    fn the_default_link_baud_divides_exactly() {
+        let baud = firmware::settings::DEFAULT_BAUD;
+        let brr = usart_brr(SYSCLK_HZ, baud);
+        let err = usart_baud_error_ppm(SYSCLK_HZ, baud);
         println!("BRR {brr}, error {err} ppm (bound 10000)");
         assert_eq!(brr, 85);
         assert_eq!(err, 0);

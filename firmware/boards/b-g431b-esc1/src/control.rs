@@ -15,6 +15,7 @@
 
 use crate::calibration::Outcome;
 use crate::cycle_counter::DwtCycles;
+use crate::flash_store::FlashStore;
 use crate::glue::{
     led_pattern, BoardMotor, BreakNews, BreakWatch, CalibrationReport, CalibrationStart,
     CurrentGlue, Exchange, ServoGlue,
@@ -96,6 +97,7 @@ impl CurrentLoopTask {
 pub struct ServoTask {
     /// The joint controller (servo, modes, faults, link protocol).
     pub controller: Controller,
+    store: FlashStore,
     link: Link,
     led: Led,
     button: Button,
@@ -121,9 +123,16 @@ fn mode_name(m: Mode) -> &'static str {
 
 impl ServoTask {
     /// The servo side of the board.
-    pub fn new(controller: Controller, link: Link, led: Led, button: Button) -> Self {
+    pub fn new(
+        controller: Controller,
+        store: FlashStore,
+        link: Link,
+        led: Led,
+        button: Button,
+    ) -> Self {
         Self {
             controller,
+            store,
             link,
             led,
             button,
@@ -165,6 +174,28 @@ impl ServoTask {
         } = self;
         let temperature = scaling::ntc_celsius(back.ntc_raw);
         controller.set_board_temperature(temperature);
+        // Calibration over the link is not implemented on this board yet (the button starts
+        // the encoder calibration): refuse it rather than leave it pending.
+        controller.refuse_calibration();
+        // Settings writes: only ever pending while Stopped (the controller refuses
+        // SetSettings otherwise). The erase stalls the chip for up to 40 ms (flash_store.rs).
+        if let Some(pending) = controller.pending_store() {
+            let mut block = [0u8; firmware::settings::SETTINGS_BLOCK_LEN];
+            let ok = match firmware::settings::encode(pending, 1, &mut block) {
+                Ok(()) => match firmware::settings::SettingsStore::write(&mut self.store, &block) {
+                    Ok(()) => true,
+                    Err(e) => {
+                        defmt::error!("settings not stored: flash {}", e);
+                        false
+                    }
+                },
+                Err(_) => false,
+            };
+            if ok {
+                defmt::info!("settings stored in flash page 63; id, baud and encoder apply at the next reset");
+            }
+            controller.store_finished(ok);
+        }
         link.transmit(|buf| controller.transmit(buf));
         let servo_cycles = DwtCycles::now().wrapping_sub(start);
         controller.record_timing(current_cycles, servo_cycles);
@@ -249,7 +280,7 @@ fn log_calibration(r: CalibrationReport, reversed: bool) {
                 reversed
             );
             if reversed {
-                defmt::warn!("the encoder counts against the field: set ENCODER_REVERSED = true in board.rs (or swap two motor leads) and re-run");
+                defmt::warn!("the encoder counts against the field: store encoder_direction -1 (hpm config set --encoder-direction -1, then reset) or swap two motor leads, and re-run");
             }
         }
         CalibrationReport::Finished(Outcome::Reversed) => {

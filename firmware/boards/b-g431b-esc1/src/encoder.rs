@@ -12,7 +12,7 @@
 //! pulse must land within [`ENCODER_INDEX_TOLERANCE`] counts of the first, else counts were
 //! lost (noise, cable) and the encoder answers `BadData` from then on.
 
-use crate::board::{ENCODER_CPR, ENCODER_INDEX_TOLERANCE};
+use crate::board::ENCODER_INDEX_TOLERANCE;
 use crate::gpio::{self, Port, Pull};
 use core::f32::consts::TAU;
 use firmware::hardware::{Encoder, EncoderError};
@@ -30,21 +30,25 @@ pub struct AbzEncoder {
     index: Option<u32>,
     broken: bool,
     reversed: bool,
+    cpr: u32,
 }
 
-/// Signed circular distance between two counts, in counts.
-fn circular_distance(a: u32, b: u32) -> u32 {
-    let d = (a + ENCODER_CPR - b) % ENCODER_CPR;
-    if d > ENCODER_CPR / 2 {
-        ENCODER_CPR - d
+/// Circular distance between two counts of a `cpr`-count encoder, in counts.
+fn circular_distance(a: u32, b: u32, cpr: u32) -> u32 {
+    let d = (a + cpr - b) % cpr;
+    if d > cpr / 2 {
+        cpr - d
     } else {
         d
     }
 }
 
 impl AbzEncoder {
-    /// Configures TIM4 and PB6/PB7/PB8 (AF2); `reversed` inverts the counting direction.
-    pub fn new(tim: TIM4, rcc: &RCC, reversed: bool) -> Self {
+    /// Configures TIM4 and PB6/PB7/PB8 (AF2) for an encoder of `cpr` counts per revolution
+    /// (x4 quadrature, 4..=65536: the stored settings' `encoder_counts`); `reversed` inverts
+    /// the counting direction (`encoder_direction` −1).
+    pub fn new(tim: TIM4, rcc: &RCC, reversed: bool, cpr: u32) -> Self {
+        let cpr = cpr.clamp(4, 65_536);
         rcc.apb1enr1().modify(|_, w| w.tim4en().set_bit());
         let _ = rcc.apb1enr1().read();
         gpio::alternate(Port::B, 6, 2, Pull::None);
@@ -60,7 +64,7 @@ impl AbzEncoder {
             tim.ccer()
                 .write(|w| w.bits(CCER_CC3E | if reversed { CCER_CC1P } else { 0 }));
             tim.smcr().write(|w| w.bits(0b011));
-            tim.arr().write(|w| w.bits(ENCODER_CPR - 1));
+            tim.arr().write(|w| w.bits(cpr - 1));
             tim.cnt().write(|w| w.bits(0));
             tim.sr().write(|w| w.bits(0));
             tim.cr1().write(|w| w.bits(1));
@@ -70,6 +74,7 @@ impl AbzEncoder {
             index: None,
             broken: false,
             reversed,
+            cpr,
         }
     }
 
@@ -119,7 +124,7 @@ impl AbzEncoder {
             match self.index {
                 None => self.index = Some(captured),
                 Some(first) => {
-                    if circular_distance(captured, first) > ENCODER_INDEX_TOLERANCE {
+                    if circular_distance(captured, first, self.cpr) > ENCODER_INDEX_TOLERANCE {
                         self.broken = true;
                     }
                 }
@@ -138,7 +143,7 @@ impl Encoder for AbzEncoder {
         let Some(index) = self.index else {
             return Err(EncoderError::NoResponse);
         };
-        let rel = (self.raw_count() + ENCODER_CPR - index) % ENCODER_CPR;
-        Ok(rel as f32 * (TAU / ENCODER_CPR as f32))
+        let rel = (self.raw_count() + self.cpr - index) % self.cpr;
+        Ok(rel as f32 * (TAU / self.cpr as f32))
     }
 }

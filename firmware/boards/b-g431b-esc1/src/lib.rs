@@ -19,6 +19,7 @@ pub mod bounded;
 pub mod calibration;
 #[cfg(target_arch = "arm")]
 pub mod control;
+pub mod flash_store;
 pub mod gate_driver;
 pub mod glue;
 pub mod heartbeat;

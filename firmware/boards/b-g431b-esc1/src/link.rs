@@ -1,5 +1,5 @@
 //! The host link: USART2 (PB3 TX, PB4 RX, AF7) to the ST-LINK/V2-1 virtual COM port, 8N1 at
-//! [`LINK_BAUD`], both directions by DMA.
+//! the stored settings' baud rate, both directions by DMA.
 //!
 //! - RX: DMA1 channel 1, circular, into a ring buffer; [`Link::receive`] hands over what
 //!   arrived since the last call (the servo task polls it every tick, so with a 1 KiB ring
@@ -8,7 +8,7 @@
 //!   previous one has finished.
 //! - DMAMUX request lines: USART2_RX = 26, USART2_TX = 27 (RM0440 table 91).
 
-use crate::board::{usart_brr, LINK_BAUD, SYSCLK_HZ};
+use crate::board::{usart_brr, SYSCLK_HZ};
 use crate::gpio::{self, Port, Pull};
 use crate::ring;
 use stm32g4::stm32g431::{DMA1, DMAMUX, RCC, USART2};
@@ -42,8 +42,11 @@ pub struct Link {
 }
 
 impl Link {
-    /// Configures USART2, DMAMUX and DMA1 channels 1/2, and starts reception.
+    /// Configures USART2 at `baud` bit/s (the stored settings'), DMAMUX and DMA1 channels
+    /// 1/2, and starts reception.
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
+        baud: u32,
         usart: USART2,
         dma: DMA1,
         dmamux: &DMAMUX,
@@ -61,9 +64,7 @@ impl Link {
         // DMAT, OVRDIS; CR1 UE, RE, TE) and §12.6/§13.6 (DMA channel and DMAMUX request).
         unsafe {
             usart.cr1().write(|w| w.bits(0));
-            usart
-                .brr()
-                .write(|w| w.bits(usart_brr(SYSCLK_HZ, LINK_BAUD)));
+            usart.brr().write(|w| w.bits(usart_brr(SYSCLK_HZ, baud)));
             usart
                 .cr3()
                 .write(|w| w.bits((1 << 6) | (1 << 7) | (1 << 12)));

@@ -78,12 +78,6 @@ const fn parse_u8(s: &str) -> u8 {
     v as u8
 }
 
-/// The id this board puts in every frame header; set at build time with `HPM_BOARD_ID`.
-const BOARD_ID: u8 = match option_env!("HPM_BOARD_ID") {
-    Some(s) => parse_u8(s),
-    None => 1,
-};
-
 const FIRMWARE_VERSION: [u8; 3] = [
     parse_u8(env!("CARGO_PKG_VERSION_MAJOR")),
     parse_u8(env!("CARGO_PKG_VERSION_MINOR")),
@@ -92,14 +86,16 @@ const FIRMWARE_VERSION: [u8; 3] = [
 
 #[rtic::app(device = stm32g4::stm32g431, peripherals = true)]
 mod app {
-    use super::{BOARD_ID, FIRMWARE_VERSION};
+    use super::FIRMWARE_VERSION;
+    use firmware::settings;
     use firmware::{BoardIdentity, Controller};
-    use g431::board::{ENCODER_REVERSED, PWM_HZ};
+    use g431::board::{FACTORY_BOARD_ID, PWM_HZ};
     use g431::comparator_trip::ComparatorTrip;
     use g431::control::{CurrentLoopTask, ServoTask};
     use g431::current_sense::AdcCurrentSense;
     use g431::cycle_counter::DwtCycles;
     use g431::encoder::AbzEncoder;
+    use g431::flash_store::{FlashStore, SETTINGS_ADDRESS};
     use g431::gate_driver::PowerStageMonitor;
     use g431::glue::Exchange;
     use g431::gpio::{self, Button, Led};
@@ -108,6 +104,7 @@ mod app {
     use g431::pwm::Tim1Pwm;
     use g431::watchdog::{self, Iwdg};
     use g431::{ccm, clocks, fail_safe, reset_cause};
+    use protocol::SettingsLoad;
     use stm32g4::stm32g431::Interrupt;
 
     #[shared]
@@ -133,9 +130,29 @@ mod app {
         gpio::enable_clocks(&dp.RCC);
         let _cycles = DwtCycles::new(&mut core.DCB, &mut core.DWT);
         let mut monitor = PowerStageMonitor::new();
+        // The board's own settings (id, baud, encoder), read before anything uses them.
+        let mut store = FlashStore::new(dp.FLASH);
+        let (stored, loaded) = settings::load(&mut store, FACTORY_BOARD_ID, 1);
+        match loaded {
+            SettingsLoad::Stored => defmt::info!("settings from flash at {=u32:#x}", SETTINGS_ADDRESS),
+            SettingsLoad::NeverConfigured => defmt::warn!(
+                "never configured: defaults (board id {}, {} baud, {} encoder counts, direction +1); set them with `hpm config set`",
+                stored.board_id,
+                stored.baud,
+                settings::DEFAULT_ENCODER_COUNTS
+            ),
+            SettingsLoad::Refused(f) => defmt::error!(
+                "stored settings refused ({}); running on defaults, arming refused until `hpm config set`",
+                g431::flash_store::fault_name(&f)
+            ),
+        }
+        let joint = stored.joints.first().copied();
+        let encoder_counts = joint.map_or(settings::DEFAULT_ENCODER_COUNTS, |j| j.encoder_counts);
+        let encoder_reversed = joint.is_some_and(|j| j.encoder_direction < 0);
+        let baud = stored.baud;
         defmt::info!(
             "B-G431B-ESC1 board {} firmware {}.{}.{}, reset by {}, {} bytes of code in CCM",
-            BOARD_ID,
+            stored.board_id,
             FIRMWARE_VERSION[0],
             FIRMWARE_VERSION[1],
             FIRMWARE_VERSION[2],
@@ -206,8 +223,9 @@ mod app {
                 monitor.set_start_up_failed();
             }
         }
-        let encoder = AbzEncoder::new(dp.TIM4, &dp.RCC, ENCODER_REVERSED);
+        let encoder = AbzEncoder::new(dp.TIM4, &dp.RCC, encoder_reversed, encoder_counts);
         let link = Link::new(
+            baud,
             dp.USART2,
             dp.DMA1,
             &dp.DMAMUX,
@@ -216,12 +234,13 @@ mod app {
             cx.local.tx,
         );
 
-        let controller = Controller::new(BoardIdentity {
-            board_id: BOARD_ID,
+        let identity = BoardIdentity {
+            board_id: FACTORY_BOARD_ID,
             joint_count: 1,
             current_loop_hz: PWM_HZ,
             firmware_version: FIRMWARE_VERSION,
-        });
+        };
+        let controller = Controller::with_settings(identity, stored, loaded);
         // Last: from here on the current loop must feed it every period.
         let (iwdg, started) = Iwdg::start(dp.IWDG);
         match started {
@@ -251,7 +270,7 @@ mod app {
             },
             Local {
                 current: CurrentLoopTask::new(motor, iwdg),
-                servo: ServoTask::new(controller, link, led, button),
+                servo: ServoTask::new(controller, store, link, led, button),
             },
         )
     }

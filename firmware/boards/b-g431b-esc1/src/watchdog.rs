@@ -83,10 +83,42 @@ mod device {
             self.iwdg.kr().write(|w| w.key().feed());
         }
     }
+
+    /// IWDG_PR value for ÷32.
+    const PR_DIV32: u16 = 3;
+    /// Largest reload.
+    const RELOAD_MAX: u16 = 0xFFF;
+
+    fn set_period(pr: u16, rlr: u16) -> Result<(), TimedOut> {
+        // SAFETY: the IWDG's key, prescaler and reload registers are written only here and in
+        // `Iwdg::start` / `Iwdg::feed`; a key write, PR and RLR writes are each atomic.
+        let iwdg = unsafe { &*IWDG::ptr() };
+        iwdg.kr().write(|w| w.key().unlock());
+        // SAFETY: PR is 3 bits, RLR 12 bits; both values are in range.
+        iwdg.pr().write(|w| unsafe { w.bits(pr) });
+        iwdg.rlr().write(|w| unsafe { w.bits(rlr) });
+        let updated = wait_until(SR_POLLS, || iwdg.sr().read().bits() & SR_UPDATING == 0);
+        iwdg.kr().write(|w| w.key().feed());
+        updated.map(|_| ())
+    }
+
+    /// Stretches the watchdog period to ÷32 × 4096 counts of LSI (3.9–4.4 s) for a flash
+    /// erase, which stalls every fetch from flash, the current loop's included, for up to
+    /// 40 ms (`crate::flash_store`). RM0440 Rev 4 §42.3.6: PR and RLR may be rewritten while
+    /// the watchdog runs once unlocked; the new values apply when IWDG_SR shows the update
+    /// done, which is waited for (bounded).
+    pub fn stretch_for_flash() -> Result<(), TimedOut> {
+        set_period(PR_DIV32, RELOAD_MAX)
+    }
+
+    /// Restores the period of the module documentation after [`stretch_for_flash`].
+    pub fn restore_after_flash() -> Result<(), TimedOut> {
+        set_period(PR_DIV4, RELOAD as u16)
+    }
 }
 
 #[cfg(target_arch = "arm")]
-pub use device::Iwdg;
+pub use device::{restore_after_flash, stretch_for_flash, Iwdg};
 
 #[cfg(test)]
 mod tests {

@@ -25,10 +25,11 @@ use crate::exit::ExitReason;
 use crate::fault_injection::{Fault, Injection, Injector};
 use crate::plant::SimJoint;
 use embedded_hal_nb::serial::{Read, Write};
+use firmware::settings::{MemoryStore, SettingsStore};
 use firmware::{Board, BoardIdentity};
 use protocol::Mode;
 
-/// The QEMU board: board id 1, one joint, the FOC loop at a nominal 20 kHz (servo 1 kHz by
+/// The QEMU board: board id 1 when never configured (stored settings replace it), one joint, the FOC loop at a nominal 20 kHz (servo 1 kHz by
 /// default), the firmware version of this crate.
 pub const IDENTITY: BoardIdentity = BoardIdentity {
     board_id: 1,
@@ -55,9 +56,10 @@ const RX_BURST: usize = 64;
 /// Outgoing bytes taken from the controller at a time.
 const TX_CHUNK: usize = 256;
 
-/// The firmware: the board (controller, current loop, emulated joint) and its serial link.
-pub struct App<S> {
-    board: Board<SimJoint, 1>,
+/// The firmware: the board (controller, current loop, emulated joint, settings store `T`) and
+/// its serial link.
+pub struct App<S, T: SettingsStore = MemoryStore> {
+    board: Board<SimJoint, 1, T>,
     serial: S,
     period_s: f32,
     tx: [u8; TX_CHUNK],
@@ -71,11 +73,20 @@ pub struct App<S> {
 }
 
 impl<S: Read<u8> + Write<u8>> App<S> {
-    /// The board of [`IDENTITY`] driving `joint`, linked over `serial`.
+    /// The board of [`IDENTITY`] driving `joint`, linked over `serial`, with an erased
+    /// settings store in RAM.
     pub fn new(serial: S, joint: SimJoint) -> Self {
+        Self::with_store(serial, joint, MemoryStore::erased())
+    }
+}
+
+impl<S: Read<u8> + Write<u8>, T: SettingsStore> App<S, T> {
+    /// The board of [`IDENTITY`] driving `joint`, linked over `serial`, its settings read
+    /// from `store` now (boot).
+    pub fn with_store(serial: S, joint: SimJoint, store: T) -> Self {
         let hz = IDENTITY.current_loop_hz;
         Self {
-            board: Board::new(IDENTITY, [joint]),
+            board: Board::with_store(IDENTITY, [joint], store),
             serial,
             period_s: 1.0 / hz as f32,
             tx: [0; TX_CHUNK],
@@ -122,7 +133,7 @@ impl<S: Read<u8> + Write<u8>> App<S> {
     }
 
     /// The board (controller, current loop, emulated joint).
-    pub fn board(&self) -> &Board<SimJoint, 1> {
+    pub fn board(&self) -> &Board<SimJoint, 1, T> {
         &self.board
     }
 

@@ -16,7 +16,9 @@
 //!   register of the emulated machine), [`fail_safe`] (what every fault handler does first),
 //!   [`watchdog`] (the CMSDK watchdog the loop feeds), [`reset_cause`] (the record a watchdog
 //!   expiry leaves for the next start), [`fault_injection`] (`inject=` on the semihosting
-//!   command line, to test them).
+//!   command line, to test them);
+//! - [`settings_store`]: the settings block (id, baud, encoder, calibration) in block RAM,
+//!   which survives a reset within one QEMU run.
 //!
 //! QEMU's timers are not accurate and it models no cycle counter, so the firmware is not
 //! paced by a timer: every loop iteration is one nominal current-loop period of device time,
@@ -32,6 +34,7 @@ pub mod fault_injection;
 pub mod plant;
 pub mod power_stage;
 pub mod reset_cause;
+pub mod settings_store;
 pub mod uart;
 pub mod watchdog;
 

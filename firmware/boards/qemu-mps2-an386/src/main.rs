@@ -28,12 +28,10 @@ use qemu_board::exit::exit;
 use qemu_board::fail_safe::{outputs_enabled, outputs_state, power_stage_off, report};
 use qemu_board::power_stage::{self, OutputEnable};
 use qemu_board::reset_cause::{self, Record, ResetCause};
+use qemu_board::settings_store::{BlockRamStore, SETTINGS_ADDRESS};
 use qemu_board::uart::UART0_BASE;
 use qemu_board::watchdog::{self, Watchdog, WATCHDOG_BASE};
 use qemu_board::{fault_injection, App, CmsdkUart, ExitReason, IDENTITY};
-
-/// The UART's nominal baud rate (QEMU does not time the line).
-const BAUD: u32 = 1_000_000;
 
 #[entry]
 fn main() -> ! {
@@ -65,8 +63,15 @@ fn main() -> ! {
         }
     };
 
+    // SAFETY: block RAM above the reset record, used for nothing else.
+    let mut store = unsafe { BlockRamStore::new(SETTINGS_ADDRESS) };
+    // The UART's rate is a stored setting (nominal: QEMU does not time the line, and the
+    // CMSDK divider bottoms out at 25 MHz / 16).
+    let baud = firmware::settings::load(&mut store, IDENTITY.board_id, 1)
+        .0
+        .baud;
     // SAFETY: UART0 of the mps2 machine, used by nothing else.
-    let uart = unsafe { CmsdkUart::new(UART0_BASE, BAUD) };
+    let uart = unsafe { CmsdkUart::new(UART0_BASE, baud) };
     // SAFETY: FPGAIO LED0, written by nothing else but the fault handlers' power_stage_off.
     let enable = unsafe { OutputEnable::new(power_stage::register_address()) };
     let joint = match qemu_board::new_joint(enable) {
@@ -74,7 +79,7 @@ fn main() -> ! {
         Err(e) => panic!("emulated joint: {e}"),
     };
     hprintln!(
-        "hpm qemu-mps2-an386: board {} firmware {:?}, {} joint, current loop {} Hz (nominal), \
+        "hpm qemu-mps2-an386: factory board id {} firmware {:?}, {} joint, current loop {} Hz (nominal), \
          watchdog {} counts of {} Hz per stage, fault injection {:?}",
         IDENTITY.board_id,
         IDENTITY.firmware_version,
@@ -86,10 +91,18 @@ fn main() -> ! {
     );
     // In a static (.bss) rather than on the stack, so the board's RAM use shows in the
     // ELF's load segments, where scripts/build-boards.sh measures it.
-    let Some(app) = cortex_m::singleton!(: App<CmsdkUart> = App::new(uart, joint)) else {
+    let Some(app) =
+        cortex_m::singleton!(: App<CmsdkUart, BlockRamStore> = App::with_store(uart, joint, store))
+    else {
         panic!("the application was created twice");
     };
     app.inject(injection);
+    hprintln!(
+        "hpm qemu-mps2-an386: settings {:?}, board id {}, baud {} (nominal; QEMU does not time          the line)",
+        app.board().controller().settings_loaded(),
+        app.board().controller().board_id(),
+        app.board().controller().board_settings().baud
+    );
     let reason = app.run(|periods| watchdog.feed(periods as u32));
     let board = app.board();
     hprintln!(
