@@ -283,7 +283,7 @@ impl Calibration {
                 if self.n >= hold {
                     let n = self.samples.max(1) as f32;
                     let (current, volts) = (self.i_sum / n, self.v_sum / n);
-                    if !(current > CURRENT_MIN_FRACTION * self.current) {
+                    if current.is_nan() || current <= CURRENT_MIN_FRACTION * self.current {
                         return self.finish(hw, Err(CalibrationFailure::NoCurrent(current)));
                     }
                     self.resistance = volts / current;
@@ -333,7 +333,7 @@ impl Calibration {
                     // This sample answers the vector applied since the previous period(s).
                     let steady = self.step_voltage / self.resistance;
                     let x = i_alpha / steady;
-                    if x > 0.1 && x < 0.9 {
+                    if (0.1..0.9).contains(&x) {
                         let (k, y) = (self.n as f32, libm::logf(1.0 - x));
                         let f = &mut self.fit;
                         f[0] += 1.0;
@@ -373,7 +373,7 @@ impl Calibration {
         } else {
             0.0
         };
-        if !(slope < 0.0) {
+        if slope.is_nan() || slope >= 0.0 {
             return self.finish(hw, Err(CalibrationFailure::InductanceUnmeasurable));
         }
         let inductance = -self.resistance / (slope * self.loop_hz);

@@ -372,7 +372,7 @@ impl Controller {
                 .map(|j| j.config().limits.current_max)
                 .fold(f32::INFINITY, |a, b| if b < a { b } else { a });
             let ok = request.current.is_finite() && request.current > 0.0;
-            (!(ok && request.current <= limit)).then_some(CalibrationFailure::BadCurrent)
+            (!ok || request.current > limit).then_some(CalibrationFailure::BadCurrent)
         };
         match failure {
             Some(f) => self.calibration_report(BOARD_LEVEL, CalibrationStatus::Failed(f)),

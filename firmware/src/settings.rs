@@ -196,7 +196,7 @@ pub fn validate_calibration(c: &CalibrationResult) -> Result<(), (SettingsField,
     let range = |x: f32, lo: f32, hi: f32, field: SettingsField| {
         if !x.is_finite() {
             Err((field, NotFinite))
-        } else if x < lo || x > hi {
+        } else if !(lo..=hi).contains(&x) {
             Err((field, OutOfRange))
         } else {
             Ok(())
