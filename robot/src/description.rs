@@ -93,8 +93,8 @@ pub struct LinkSettings {
 }
 
 impl LinkSettings {
-    /// The B-G431B-ESC1 firmware's link rate (`LINK_BAUD` in
-    /// `firmware/boards/b-g431b-esc1/src/board.rs`; a test checks they agree), bit/s.
+    /// The link rate every board boots with until another is stored in its settings
+    /// (`DEFAULT_BAUD` in `firmware/src/settings.rs`; a test checks they agree), bit/s.
     pub const DEFAULT_BAUD: u32 = 2_000_000;
 
     /// Default [`LinkSettings::missed_cycles_limit`] as time, ms: 20 servo cycles at 1 kHz.

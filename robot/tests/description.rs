@@ -329,29 +329,27 @@ fn bad_values_name_file_field_and_value() {
     assert!(failures.is_empty(), "{failures:#?}");
 }
 
-/// The B-G431B-ESC1 firmware's `LINK_BAUD`, bit/s, read from its source text: the board crate
-/// is a cargo workspace of its own (it builds for the Cortex-M with its own config), and cargo
-/// refuses it as a path dependency of this workspace ("multiple workspace roots found").
+/// The baud rate a never-configured board runs its link at (`DEFAULT_BAUD` of the firmware
+/// core's `settings.rs`, which the B-G431B-ESC1 and every other board boot with until
+/// `hpm config set --baud` stores another), bit/s, read from its source text so that this
+/// crate need not depend on the firmware.
 fn esc1_link_baud() -> u32 {
-    const BOARD: &str = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../firmware/boards/b-g431b-esc1/src/board.rs"
-    );
-    let text = std::fs::read_to_string(BOARD).expect("board source is readable");
+    const SETTINGS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../firmware/src/settings.rs");
+    let text = std::fs::read_to_string(SETTINGS).expect("firmware settings source is readable");
     let value = text
         .lines()
-        .find_map(|l| l.trim().strip_prefix("pub const LINK_BAUD: u32 ="))
-        .expect("board.rs declares `pub const LINK_BAUD: u32 = …;`");
+        .find_map(|l| l.trim().strip_prefix("pub const DEFAULT_BAUD: u32 ="))
+        .expect("settings.rs declares `pub const DEFAULT_BAUD: u32 = …;`");
     let value = value.trim().trim_end_matches(';').replace('_', "");
     value
         .parse()
-        .unwrap_or_else(|e| panic!("LINK_BAUD = {value:?}: {e}"))
+        .unwrap_or_else(|e| panic!("DEFAULT_BAUD = {value:?}: {e}"))
 }
 
 #[test]
 fn committed_robot_files_use_the_esc1_link_baud() {
     let board = esc1_link_baud();
-    println!("B-G431B-ESC1 LINK_BAUD = {board} bit/s");
+    println!("firmware DEFAULT_BAUD (never-configured boards) = {board} bit/s");
     assert_eq!(
         LinkSettings::DEFAULT_BAUD,
         board,
@@ -371,7 +369,7 @@ fn committed_robot_files_use_the_esc1_link_baud() {
         assert_eq!(
             robot.link.baud,
             board,
-            "{}: [link] baud differs from the ESC1 firmware's LINK_BAUD",
+            "{}: [link] baud differs from the firmware's DEFAULT_BAUD",
             file.display()
         );
     }
