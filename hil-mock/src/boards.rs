@@ -24,8 +24,16 @@
 //! goes through the same power-up at the arm's present pose. The ideal-current-loop form
 //! reports the rotor position computed from the true joint angle with the configured
 //! `joint_offset`, which is the same thing.
+//!
+//! Settings and calibration (`ToBoard::GetSettings`/`SetSettings`/`Calibrate`): every board
+//! keeps its settings in an in-RAM store for the rig's lifetime; the full-electrical form
+//! runs the firmware's calibration on its emulated motor, which needs the arm free to turn
+//! (`RigOptions::hold_until_armed` false and, for a leader board, an operator: `hpm calibrate
+//! --rig` runs the follower arm unheld), else it ends in `NoMotion`; the ideal form answers
+//! Calibrate with `Unsupported`.
 
 use firmware::current_loop::{CurrentCommand, CurrentFeedback, MotorPosition, PowerStage};
+use firmware::settings::{self, MemoryStore, SettingsStore, SETTINGS_BLOCK_LEN};
 use firmware::{Board, BoardIdentity, Controller, JointUnits};
 use protocol::{Mode, MotorConfig};
 use robot::{BoardInfo, Robot};
@@ -260,6 +268,7 @@ impl<const J: usize> EmulatedBoard for FullBoard<J> {
 /// The firmware's controller with an ideal current loop.
 pub struct IdealBoard<const J: usize> {
     controller: Controller,
+    store: MemoryStore,
     file_motor: [MotorConfig; J],
     commands: [CurrentCommand; J],
     feedback: [CurrentFeedback; J],
@@ -270,6 +279,7 @@ impl<const J: usize> IdealBoard<J> {
     fn new(robot: &Robot, info: &BoardInfo, identity: BoardIdentity, build: &BoardBuild) -> Self {
         IdealBoard {
             controller: Controller::new(identity),
+            store: MemoryStore::erased(),
             file_motor: core::array::from_fn(|j| file_motor(robot, info.joints[j])),
             commands: [CurrentCommand::default(); J],
             feedback: [CurrentFeedback::default(); J],
@@ -315,6 +325,14 @@ impl<const J: usize> EmulatedBoard for IdealBoard<J> {
         }
         self.controller
             .servo_tick(&self.feedback, &mut self.commands);
+        // No current loop, no calibration; settings are kept in RAM as on the full board.
+        self.controller.refuse_calibration();
+        if let Some(pending) = self.controller.pending_store() {
+            let mut block = [0u8; SETTINGS_BLOCK_LEN];
+            let ok = settings::encode(pending, J, &mut block).is_ok()
+                && self.store.write(&block).is_ok();
+            self.controller.store_finished(ok);
+        }
         for (j, (torque, &velocity)) in torques.iter_mut().zip(velocities).enumerate().take(J) {
             let m = self.motor(j);
             let units = JointUnits::new(&m);

@@ -22,6 +22,7 @@
 #![deny(missing_docs)]
 
 pub mod bilateral;
+pub mod calibration;
 pub mod command_ramp;
 pub mod coupling;
 pub mod error;

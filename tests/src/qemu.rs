@@ -215,6 +215,38 @@ impl Drop for QemuBoard {
     }
 }
 
+/// A host session against a running board: the future it runs, borrowing the board.
+pub type Session<'a> = std::pin::Pin<Box<dyn std::future::Future<Output = ()> + 'a>>;
+
+/// Runs `session` on a current-thread tokio runtime, bounded by `limit` of wall time, and
+/// gives the board back. If the session panics (a failed assertion) or times out, prints
+/// everything QEMU printed (with its status) and re-raises the panic.
+pub fn run_session(
+    board: QemuBoard,
+    limit: Duration,
+    session: impl for<'a> FnOnce(&'a QemuBoard) -> Session<'a>,
+) -> QemuBoard {
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .expect("a tokio runtime");
+    let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        runtime.block_on(async {
+            tokio::time::timeout(limit, session(&board))
+                .await
+                .unwrap_or_else(|_| {
+                    panic!("the QEMU session finishes within {limit:?} of wall time")
+                })
+        })
+    }));
+    if let Err(panic) = outcome {
+        let (status, output) = board.wait(Duration::ZERO).unwrap_or_default();
+        eprintln!("QEMU ({status:?}) printed:\n{output}");
+        std::panic::resume_unwind(panic);
+    }
+    board
+}
+
 /// A local TCP port that was free a moment ago.
 fn free_port() -> io::Result<u16> {
     let listener = TcpListener::bind((Ipv4Addr::LOCALHOST, 0))?;

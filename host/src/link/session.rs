@@ -2,7 +2,8 @@
 
 use super::{FramedLink, LinkError};
 use protocol::{
-    ArmMode, BoardConfig, ConfigureResult, Frame, Hello, HelloAck, Telemetry, ToBoard, ToHost,
+    ArmMode, BoardConfig, BoardSettings, CalibrationReport, CalibrationRequest, CalibrationStatus,
+    ConfigureResult, Frame, Hello, HelloAck, SettingsReport, Telemetry, ToBoard, ToHost,
     PROTOCOL_VERSION, SCHEMA_HASH,
 };
 use std::time::Duration;
@@ -127,6 +128,94 @@ impl<T: AsyncRead + AsyncWrite + Unpin> BoardSession<T> {
             Ok(t) => Ok(Some(t)),
             Err(LinkError::Timeout { .. }) => Ok(None),
             Err(e) => Err(e),
+        }
+    }
+
+    /// The board's stored settings (GetSettings).
+    pub async fn get_settings(&mut self) -> Result<SettingsReport, LinkError> {
+        self.link.send(&ToBoard::GetSettings).await?;
+        self.settings_answer().await
+    }
+
+    /// Replaces the board's stored settings (SetSettings); the answer says whether they were
+    /// written, rejected (which field) or the store failed.
+    pub async fn set_settings(
+        &mut self,
+        settings: &BoardSettings,
+    ) -> Result<SettingsReport, LinkError> {
+        self.link
+            .send(&ToBoard::SetSettings(settings.clone()))
+            .await?;
+        self.settings_answer().await
+    }
+
+    async fn settings_answer(&mut self) -> Result<SettingsReport, LinkError> {
+        wait_for(
+            &mut self.link,
+            self.reply_timeout,
+            "Settings",
+            |m| match m {
+                ToHost::Settings(r) => Some(r.clone()),
+                _ => None,
+            },
+        )
+        .await
+    }
+
+    /// Runs a calibration of every joint of the board with test current `current` A:
+    /// sends Calibrate and returns every report until each joint has finished (Done or
+    /// Failed) or the board ended it (a board-level Failed or Aborted), calling `progress`
+    /// on each as it comes. When `cancel` completes first, sends AbortCalibration and waits
+    /// for the Aborted report. At most `limit` in all.
+    pub async fn calibrate(
+        &mut self,
+        current: f32,
+        limit: Duration,
+        cancel: impl std::future::Future<Output = ()>,
+        mut progress: impl FnMut(&CalibrationReport),
+    ) -> Result<Vec<CalibrationReport>, LinkError> {
+        let board = self.info.board_id;
+        let joints = usize::from(self.info.joint_count);
+        self.link
+            .send(&ToBoard::Calibrate(CalibrationRequest { current }))
+            .await?;
+        let mut reports = Vec::new();
+        let mut finished = vec![false; joints];
+        let mut aborting = false;
+        let deadline = tokio::time::Instant::now() + limit;
+        tokio::pin!(cancel);
+        loop {
+            let frame = tokio::select! {
+                f = self.link.recv() => f?,
+                () = &mut cancel, if !aborting => {
+                    aborting = true;
+                    self.link.send(&ToBoard::AbortCalibration).await?;
+                    continue;
+                }
+                () = tokio::time::sleep_until(deadline) => {
+                    // Leave the board safe before giving up.
+                    self.link.send(&ToBoard::AbortCalibration).await?;
+                    return Err(LinkError::Timeout { board, what: "calibration result", timeout: limit });
+                }
+            };
+            let ToHost::Calibration(report) = frame.msg else {
+                continue;
+            };
+            progress(&report);
+            reports.push(report);
+            let j = usize::from(report.joint);
+            match report.status {
+                CalibrationStatus::Running(_) => {}
+                CalibrationStatus::Aborted => return Ok(reports),
+                CalibrationStatus::Done(_) | CalibrationStatus::Failed(_) if j < joints => {
+                    finished[j] = true;
+                    if finished.iter().all(|&f| f) {
+                        return Ok(reports);
+                    }
+                }
+                // A board-level failure (refused start).
+                CalibrationStatus::Done(_) | CalibrationStatus::Failed(_) => return Ok(reports),
+            }
         }
     }
 

@@ -12,6 +12,7 @@ use host::wire;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
+mod board_tools;
 #[cfg(feature = "rig")]
 mod demo;
 #[cfg(feature = "rig")]
@@ -187,6 +188,25 @@ enum Cmd {
     /// to the follower boards as their bilateral reference, until the task's duration (rig)
     /// or Ctrl-C.
     Run(run_model::RunArgs),
+    /// Calibrates one board over its link: Configure from the robot file, then current-sense
+    /// offsets, phase resistance, encoder direction and offset, phase inductance; prints each
+    /// step and the result table and stores the result on the board. Ctrl-C aborts it (power
+    /// stage off).
+    Calibrate {
+        #[command(flatten)]
+        board: board_tools::BoardArgs,
+        /// Test current through the windings, A (at most the joint's current_max).
+        #[arg(long, default_value_t = 2.0)]
+        current: f32,
+        /// Give up (and abort) after this long, s.
+        #[arg(long, default_value_t = 20.0, value_parser = host::setup::positive_seconds)]
+        timeout: f64,
+    },
+    /// Reads or changes one board's stored settings (id, baud, encoder, calibration).
+    Config {
+        #[command(subcommand)]
+        cmd: board_tools::ConfigCmd,
+    },
     /// Each board's mode, faults, limit flags, link statistics and loop timing.
     Status {
         #[command(flatten)]
@@ -266,6 +286,12 @@ fn main() -> Result<()> {
                 live,
             } => record_live(rig, task, episodes, out, duration, live).await,
             Cmd::Status { rig, task, window } => status(rig, task, window).await,
+            Cmd::Calibrate {
+                board,
+                current,
+                timeout,
+            } => board_tools::calibrate(board, current, timeout).await,
+            Cmd::Config { cmd } => board_tools::config(cmd).await,
             Cmd::Train {
                 dataset,
                 out,

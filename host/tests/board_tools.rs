@@ -1,0 +1,104 @@
+//! `hpm config get|set` and `hpm calibrate` against the emulated rig (`--rig`): each run
+//! starts an in-process rig (full electrical boards, real time, arms free) and talks to one
+//! board over its link, as it would to a real board.
+
+use std::process::{Command, Output};
+
+fn hpm(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_hpm"))
+        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
+        .args(args)
+        .output()
+        .expect("run hpm")
+}
+
+fn text(out: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    )
+}
+
+#[test]
+fn config_get_and_set_on_the_rig() {
+    let out = hpm(&["config", "get", "--rig", "--board", "1"]);
+    let t = text(&out);
+    println!("{t}");
+    assert!(out.status.success(), "{t}");
+    assert!(t.contains("never configured"), "{t}");
+    assert!(t.contains("board id 1  baud 2000000"), "{t}");
+
+    let out = hpm(&[
+        "config",
+        "set",
+        "--rig",
+        "--board",
+        "1",
+        "--encoder-counts",
+        "2048",
+        "--new-baud",
+        "3000000",
+    ]);
+    let t = text(&out);
+    println!("{t}");
+    assert!(out.status.success(), "{t}");
+    assert!(t.contains("written"), "{t}");
+    assert!(t.contains("board id 1  baud 3000000"), "{t}");
+    assert!(t.contains("2048"), "{t}");
+
+    // The board validates and names the field; hpm exits non-zero.
+    let out = hpm(&[
+        "config",
+        "set",
+        "--rig",
+        "--board",
+        "1",
+        "--encoder-direction",
+        "0",
+    ]);
+    let t = text(&out);
+    println!("{t}");
+    assert!(!out.status.success(), "{t}");
+    assert!(
+        t.contains("REJECTED") && t.contains("EncoderDirection"),
+        "{t}"
+    );
+
+    let out = hpm(&["config", "get", "--rig", "--board", "99"]);
+    let t = text(&out);
+    assert!(!out.status.success() && t.contains("--board 99"), "{t}");
+}
+
+#[test]
+fn calibrate_on_the_rig_prints_the_steps_and_the_result() {
+    let out = hpm(&["calibrate", "--rig", "--board", "1", "--current", "1.5"]);
+    let t = text(&out);
+    println!("{t}");
+    assert!(out.status.success(), "{t}");
+    for step in [
+        "current-sense offsets",
+        "phase resistance",
+        "encoder direction",
+        "phase inductance",
+    ] {
+        assert!(t.contains(step), "step {step:?} not reported:\n{t}");
+    }
+    assert!(t.contains("stored on board 1"), "{t}");
+    // The result row: joint 0, offsets, R (robots/crane-x7.toml joint1: 1.2 Ω), L (0.6 mH).
+    let row = t
+        .lines()
+        .skip_while(|l| !l.starts_with("board 1  joint"))
+        .nth(1)
+        .expect("a result row");
+    let cols: Vec<f64> = row
+        .split_whitespace()
+        .filter_map(|w| w.parse().ok())
+        .collect();
+    println!("result row {row:?} → {cols:?}");
+    // joint, 3 offsets, R, L (mH), offset, direction
+    assert_eq!(cols.len(), 8, "{row}");
+    assert!((cols[4] - 1.2).abs() < 0.15, "R {}", cols[4]);
+    assert!((cols[5] - 0.6).abs() < 0.15, "L {} mH", cols[5]);
+    assert_eq!(cols[7].abs(), 1.0);
+}
