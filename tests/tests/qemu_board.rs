@@ -16,19 +16,29 @@
 //! store to the power stage's output enable (FPGAIO LED0 bit 0, `-trace mps2_fpgaio_write`)
 //! and of every reset of the watchdog device (`-trace cmsdk_apb_watchdog_reset`: once at
 //! power-up, once more when the watchdog resets the machine).
+//!
+//! The settings tests (`qemu_board_refuses_a_corrupt_block_then_calibrates`,
+//! `qemu_board_boots_with_preloaded_settings`) preload the board's settings block: a block
+//! with a bad CRC is refused and reported in the HelloAck and Arm is refused until valid
+//! settings are written over the link; a calibration is aborted by Stop (nothing stored),
+//! another completes (R, L, encoder offset and direction of sim-board's motor) and is stored;
+//! a valid block with board id 6 makes the board answer as board 6.
 
 use e2e::corrupt;
 use e2e::qemu::{self, QemuBoard};
 use e2e::tamper::RewriteSchemaHash;
+use firmware::settings::{self, SETTINGS_BLOCK_LEN};
 use host::link::{BoardSession, FramedLink, LinkError};
 use protocol::{
-    ArmMode, BoardConfig, Command, ConfigureResult, Decoder, Diagnostics, Fault, Hello,
-    JointCommand, JointConfig, JointLimits, LinkCounters, Mode, ReferenceMode, ServoGains,
-    Telemetry, TimeoutAction, ToBoard, ToHost, PROTOCOL_VERSION, SCHEMA_HASH,
+    ArmMode, BoardConfig, BoardSettings, CalibrationRequest, CalibrationStatus, CalibrationStep,
+    Command, ConfigureResult, Decoder, Diagnostics, Fault, Hello, JointCommand, JointConfig,
+    JointLimits, LinkCounters, Mode, ReferenceMode, ServoGains, SettingsFault, SettingsLoad,
+    SettingsOutcome, Telemetry, TimeoutAction, ToBoard, ToHost, PROTOCOL_VERSION, SCHEMA_HASH,
 };
 use sim_board::SimMotorParams;
 use std::collections::VecDeque;
 use std::panic::AssertUnwindSafe;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use tokio::io::{AsyncRead, AsyncWrite};
 use tokio::net::TcpStream;
@@ -117,22 +127,7 @@ fn qemu_board_end_to_end() {
         Ok(b) => b,
         Err(e) => panic!("starting qemu: {e}"),
     };
-    let runtime = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .expect("a tokio runtime");
-    let outcome = std::panic::catch_unwind(AssertUnwindSafe(|| {
-        runtime.block_on(async {
-            tokio::time::timeout(Duration::from_secs(150), session(&board))
-                .await
-                .expect("the QEMU session finishes within 150 s of wall time")
-        })
-    }));
-    if let Err(panic) = outcome {
-        let (status, output) = board.wait(Duration::ZERO).unwrap_or_default();
-        eprintln!("QEMU ({status:?}) printed:\n{output}");
-        std::panic::resume_unwind(panic);
-    }
+    let board = qemu::run_session(board, Duration::from_secs(150), |b| Box::pin(session(b)));
     // The host closed its last session with the board Stopped: after IDLE_EXIT_S (10 s) of
     // device time without a frame the firmware exits through semihosting with status 0.
     let quiet = Instant::now();
@@ -1003,4 +998,185 @@ async fn arm_until_the_link_ends(board: &QemuBoard) {
     println!("armed: PositionHold at servo tick {held}");
     // Until QEMU closes the socket (the run ended) or the board goes silent (stalled).
     while let Ok(Ok(_)) = tokio::time::timeout(REPLY, link.recv()).await {}
+}
+
+// ----- stored settings and calibration -------------------------------------------------------
+//
+// The board keeps its settings block in the FPGA block RAM at 0x0100_1000
+// (`qemu_board::settings_store`); a test gives it stored settings at boot by preloading that
+// block with QEMU's generic loader (`-device loader,file=…,addr=0x01001000,force-raw=on`), the
+// block encoded by the firmware's own `firmware::settings::encode` (or corrupted).
+
+/// Address of the board's settings block (`qemu_board::settings_store::SETTINGS_ADDRESS`).
+const SETTINGS_ADDRESS: &str = "0x01001000";
+
+/// A settings block file for `settings`, then `corrupt` applied; its path.
+fn block_file(name: &str, settings: &BoardSettings, corrupt: fn(&mut [u8])) -> PathBuf {
+    let mut block = [0u8; SETTINGS_BLOCK_LEN];
+    settings::encode(settings, 1, &mut block).expect("valid settings");
+    corrupt(&mut block);
+    let path = std::env::temp_dir().join(format!("hpm-{name}-{}.bin", std::process::id()));
+    std::fs::write(&path, block).expect("write the block file");
+    path
+}
+
+/// Runs `session` against a fresh QEMU board whose settings block is preloaded from `block`
+/// with QEMU's generic loader; checks the firmware's clean exit (status 0: the session left
+/// it Stopped).
+fn with_board(block: &Path, session: impl for<'a> FnOnce(&'a QemuBoard) -> qemu::Session<'a>) {
+    let elf = qemu::build_firmware().expect("building the QEMU board firmware");
+    let loader = format!(
+        "loader,file={},addr={SETTINGS_ADDRESS},force-raw=on",
+        block.display()
+    );
+    let board = QemuBoard::start_with(&elf, &["-device", &loader]).expect("starting qemu");
+    let board = qemu::run_session(board, Duration::from_secs(150), session);
+    let (status, output) = board
+        .wait(Duration::from_secs(60))
+        .expect("waiting for qemu");
+    println!("QEMU printed:\n{output}");
+    assert_eq!(
+        status.and_then(|s| s.code()),
+        Some(0),
+        "clean-stop exit status"
+    );
+    let _ = std::fs::remove_file(block);
+}
+
+async fn connect_as(board: &QemuBoard, id: u8) -> BoardSession<TcpStream> {
+    let stream = board.connect().await.expect("connect to the board's UART");
+    match BoardSession::connect(stream, id, REPLY).await {
+        Ok(s) => s,
+        Err(e) => panic!("handshake with the QEMU board as board {id}: {e}"),
+    }
+}
+
+/// The mode of the next Telemetry at least `ticks` servo ticks after the first one seen.
+async fn mode_after(link: &mut FramedLink<TcpStream>, ticks: u32) -> Mode {
+    let first = wait_for(link, |m| match m {
+        ToHost::Telemetry(t) => Some(t.tick),
+        _ => None,
+    })
+    .await;
+    wait_for(link, |m| match m {
+        ToHost::Telemetry(t) if t.tick >= first + ticks => Some(t.mode),
+        _ => None,
+    })
+    .await
+}
+
+#[test]
+fn qemu_board_refuses_a_corrupt_block_then_calibrates() {
+    if !qemu::qemu_available() {
+        eprintln!(
+            "SKIPPED: {} is not installed (scripts/setup.sh)",
+            qemu::QEMU
+        );
+        return;
+    }
+    let mut stored = settings::defaults(BOARD_ID, 1);
+    stored.baud = 3_000_000;
+    let block = block_file("bad-crc", &stored, |b| b[12] ^= 0x10);
+    with_board(&block, |board| {
+        Box::pin(async move {
+            let mut s = connect_as(board, BOARD_ID).await;
+            let info = *s.info();
+            println!("handshake: {info:?}");
+            assert_eq!(info.settings, SettingsLoad::Refused(SettingsFault::BadCrc));
+            s.configure(&board_config()).await.expect("configure");
+            s.arm(ArmMode::PositionHold).await.expect("send Arm");
+            assert_eq!(mode_after(s.link(), 50).await, Mode::Stopped, "Arm refused");
+
+            let fixed = settings::defaults(BOARD_ID, 1);
+            let report = s.set_settings(&fixed).await.expect("SetSettings");
+            assert_eq!(report.outcome, SettingsOutcome::Written);
+
+            // A calibration aborted by Stop once it drives.
+            let link = s.link();
+            link.send(&ToBoard::Calibrate(CalibrationRequest { current: 2.0 }))
+                .await
+                .expect("send Calibrate");
+            wait_for(link, |m| match m {
+                ToHost::Calibration(r)
+                    if r.status == CalibrationStatus::Running(CalibrationStep::Resistance) =>
+                {
+                    Some(())
+                }
+                _ => None,
+            })
+            .await;
+            link.send(&ToBoard::Stop).await.expect("send Stop");
+            let end = wait_for(link, |m| match m {
+                ToHost::Calibration(r) if !matches!(r.status, CalibrationStatus::Running(_)) => {
+                    Some(r.status)
+                }
+                _ => None,
+            })
+            .await;
+            assert_eq!(end, CalibrationStatus::Aborted);
+            let report = s.get_settings().await.expect("GetSettings");
+            assert_eq!(
+                report.settings.joints[0].calibration, None,
+                "nothing stored"
+            );
+
+            // A calibration that completes.
+            let wall = Instant::now();
+            let reports = s
+                .calibrate(2.0, Duration::from_secs(60), std::future::pending(), |r| {
+                    println!("  {r:?}")
+                })
+                .await
+                .expect("calibration");
+            println!(
+                "calibration took {:.1} s wall",
+                wall.elapsed().as_secs_f64()
+            );
+            let result = match reports.last().map(|r| r.status) {
+                Some(CalibrationStatus::Done(c)) => c,
+                other => panic!("no Done: {other:?}"),
+            };
+            let truth = SimMotorParams::default();
+            assert!((result.resistance - truth.resistance).abs() < 0.1 * truth.resistance);
+            assert!((result.inductance - truth.inductance).abs() < 0.2 * truth.inductance);
+            assert_eq!(result.encoder_direction, 1);
+            let d =
+                (result.encoder_offset - truth.encoder_offset).rem_euclid(std::f32::consts::TAU);
+            assert!(d.min(std::f32::consts::TAU - d) < 0.1, "{result:?}");
+            let report = s.get_settings().await.expect("GetSettings");
+            assert_eq!(report.settings.joints[0].calibration, Some(result));
+            // Arm is allowed again now that valid settings are stored; leave it Stopped.
+            s.arm(ArmMode::PositionHold).await.expect("send Arm");
+            assert_eq!(mode_after(s.link(), 50).await, Mode::PositionHold);
+            s.stop().await.expect("send Stop");
+            assert_eq!(mode_after(s.link(), 5).await, Mode::Stopped);
+        })
+    });
+}
+
+#[test]
+fn qemu_board_boots_with_preloaded_settings() {
+    if !qemu::qemu_available() {
+        eprintln!(
+            "SKIPPED: {} is not installed (scripts/setup.sh)",
+            qemu::QEMU
+        );
+        return;
+    }
+    let mut stored = settings::defaults(6, 1);
+    stored.joints[0].encoder_counts = 2048;
+    let block = block_file("id-6", &stored, |_| {});
+    with_board(&block, |board| {
+        Box::pin(async move {
+            let mut s = connect_as(board, 6).await;
+            assert_eq!(
+                (s.info().board_id, s.info().settings),
+                (6, SettingsLoad::Stored)
+            );
+            let report = s.get_settings().await.expect("GetSettings");
+            let mut expected = settings::defaults(6, 1);
+            expected.joints[0].encoder_counts = 2048;
+            assert_eq!(report.settings, expected);
+        })
+    });
 }
