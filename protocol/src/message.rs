@@ -33,13 +33,14 @@ pub enum ToBoard {
     Command(Command),
     /// Link check; answered by [`ToHost::Pong`] with the same nonce.
     Ping(u32),
+    /// Aborts a running calibration (power stage off); answered by an `Aborted` report.
+    /// (Kind 6, bodiless, like [`ToHost::Calibration`], whose body has ≥ 2 bytes.)
+    AbortCalibration,
     /// Starts a calibration of every joint of the board (only while Stopped, after an accepted
     /// Configure); the board answers with [`ToHost::Calibration`] reports, one when each step
     /// starts and one with the result. [`ToBoard::Stop`] aborts it, as does
     /// [`ToBoard::AbortCalibration`].
     Calibrate(CalibrationRequest),
-    /// Aborts a running calibration (power stage off); answered by an `Aborted` report.
-    AbortCalibration,
     /// Asks for the board's stored settings; answered by [`ToHost::Settings`].
     GetSettings,
     /// Replaces the board's stored settings (only while Stopped and not calibrating); the
@@ -63,7 +64,7 @@ pub enum ToHost {
     /// Answer to [`ToBoard::Ping`].
     Pong(Pong),
     /// Answer to [`ToBoard::GetSettings`] and [`ToBoard::SetSettings`]. (Kind 5 like
-    /// [`ToBoard::Calibrate`], whose 4-byte body no Settings body, ≥ 5 bytes, can be.)
+    /// [`ToBoard::Ping`], whose varint ends within a Settings body's first byte.)
     Settings(SettingsReport),
     /// Progress or result of a calibration ([`ToBoard::Calibrate`]). (Kind 6 like the
     /// bodiless [`ToBoard::AbortCalibration`]; a report has ≥ 2 bytes.)
