@@ -29,8 +29,9 @@ use core::f32::consts::{PI, TAU};
 
 use protocol::{CalibrationFailure, CalibrationResult, CalibrationStep, FaultCode, MotorConfig};
 
+use crate::foc::sine_duties;
 use crate::hardware::MotorHardware;
-use crate::math::wrap_once;
+use crate::math::{sin_cos, wrap_once};
 use crate::settings::OFFSET_MAX;
 
 /// Power off before the offsets are averaged, s.
@@ -75,8 +76,9 @@ struct Circle {
 
 impl Circle {
     fn add(&mut self, angle: f32) {
-        self.cos += libm::cosf(angle);
-        self.sin += libm::sinf(angle);
+        let (sin, cos) = sin_cos(angle);
+        self.cos += cos;
+        self.sin += sin;
     }
     fn mean(&self) -> f32 {
         wrap_once(libm::atan2f(self.sin, self.cos))
@@ -186,12 +188,7 @@ impl Calibration {
     /// Applies a vector of amplitude `volts` at electrical `angle`; the modulation used.
     fn drive<H: MotorHardware>(&self, hw: &mut H, angle: f32, volts: f32, bus: f32) -> f32 {
         let m = (volts / (0.5 * bus)).clamp(0.0, MODULATION_MAX);
-        let half = 0.5 * m;
-        hw.set_duties([
-            0.5 + half * libm::cosf(angle),
-            0.5 + half * libm::cosf(angle - TAU / 3.0),
-            0.5 + half * libm::cosf(angle + TAU / 3.0),
-        ]);
+        hw.set_duties(sine_duties(angle, m));
         if !hw.is_enabled() {
             hw.enable();
         }

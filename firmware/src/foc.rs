@@ -6,7 +6,7 @@
 //! phase voltages are measured against the motor's star point; duties are the fraction of
 //! the PWM period the high-side switch is on.
 
-use crate::math::{clamp, max2, min2, rsqrt, INV_SQRT3, SQRT3_2};
+use crate::math::{clamp, max2, min2, rsqrt, sin_cos, INV_SQRT3, SQRT3_2};
 
 /// A vector in the stationary two-axis frame (α along phase a), in the unit of what it holds
 /// (A for currents, V for voltages).
@@ -112,6 +112,21 @@ pub fn svpwm(v: AlphaBeta, inv_bus_voltage: f32) -> [f32; 3] {
         clamp(b * inv_bus_voltage + centre, 0.0, 1.0),
         clamp(c * inv_bus_voltage + centre, 0.0, 1.0),
     ]
+}
+
+/// Duties (0..1) of a sinusoidal, not space-vector, voltage vector at electrical `angle` (rad)
+/// whose amplitude `modulation` is a fraction of half the bus voltage: phase k gets
+/// 0.5 + ½·modulation·cos(angle − k·2π/3). What the calibrations drive (a vector at a set
+/// angle, |modulation| ≤ 1 keeps every duty in range); one [`sin_cos`], no libm call.
+#[inline]
+pub fn sine_duties(angle: f32, modulation: f32) -> [f32; 3] {
+    let (sin, cos) = sin_cos(angle);
+    let half = 0.5 * modulation;
+    let [a, b, c] = inverse_clarke(AlphaBeta {
+        alpha: cos,
+        beta: sin,
+    });
+    [0.5 + half * a, 0.5 + half * b, 0.5 + half * c]
 }
 
 /// A discrete PI controller (forward-Euler integral) with conditional-integration
@@ -240,6 +255,28 @@ mod tests {
             c,
         );
         assert!(close(dq.d, 2.0, 1e-5) && close(dq.q, 0.0, 1e-5));
+    }
+
+    #[test]
+    fn sine_duties_are_the_three_cosines_around_one_half() {
+        for i in 0..100 {
+            let angle = i as f32 * 0.37 - 20.0;
+            let m = 0.01 * i as f32;
+            let d = sine_duties(angle, m);
+            let a = f64::from(angle);
+            for (k, duty) in d.into_iter().enumerate() {
+                let phase = a - k as f64 * 2.0 * core::f64::consts::PI / 3.0;
+                let want = 0.5 + 0.5 * f64::from(m) * phase.cos();
+                assert!(
+                    (f64::from(duty) - want).abs() <= 1e-6,
+                    "{angle} {m} {k}: {duty} {want}"
+                );
+            }
+        }
+        // Full modulation spans the whole duty range; zero gives 50 % on every phase.
+        assert_eq!(sine_duties(0.0, 1.0)[0], 1.0);
+        assert!(close(sine_duties(core::f32::consts::PI, 1.0)[0], 0.0, 1e-6));
+        assert_eq!(sine_duties(1.3, 0.0), [0.5; 3]);
     }
 
     /// Phase-to-star voltages the inverter makes from `duties` on `bus` V, as αβ.

@@ -19,6 +19,9 @@
 
 use core::f32::consts::{PI, TAU};
 
+use firmware::foc::sine_duties;
+use firmware::math::sin_cos;
+
 /// Electrical turns of the measuring sweep.
 pub const SWEEP_TURNS: f32 = 2.0;
 
@@ -122,14 +125,9 @@ pub struct VoltageVector {
 }
 
 impl VoltageVector {
-    /// Phase duties (0..1) for a sinusoidal vector; uses `cosf` (calibration only).
+    /// Phase duties (0..1) for a sinusoidal vector (`firmware::foc::sine_duties`).
     pub fn duties(&self) -> [f32; 3] {
-        let m = self.modulation * 0.5;
-        [
-            0.5 + m * libm::cosf(self.angle),
-            0.5 + m * libm::cosf(self.angle - TAU / 3.0),
-            0.5 + m * libm::cosf(self.angle + TAU / 3.0),
-        ]
+        sine_duties(self.angle, self.modulation)
     }
 }
 
@@ -368,10 +366,8 @@ impl Calibration {
         // 0 ≡ pp·θ + offset. Average the two offsets on the circle.
         let off_a = wrap(-pp * self.rest_a_single);
         let off_c = wrap(-pp * self.rest_c_single);
-        let (s, c) = (
-            libm::sinf(off_a) + libm::sinf(off_c),
-            libm::cosf(off_a) + libm::cosf(off_c),
-        );
+        let ((sin_a, cos_a), (sin_c, cos_c)) = (sin_cos(off_a), sin_cos(off_c));
+        let (s, c) = (sin_a + sin_c, cos_a + cos_c);
         let offset = wrap(libm::atan2f(s, c));
         let mut hysteresis = self.rest_c_single - self.rest_a_single;
         if hysteresis > PI {
