@@ -29,11 +29,27 @@ fn wait_for_reset() -> ! {
     }
 }
 
-/// A panic anywhere: power stage off first, then the message.
+/// A panic anywhere: power stage off first, then where it happened and its message when
+/// that is a plain string. A formatted message (one with arguments, such as a bounds check's
+/// lengths) is not rendered: that would link `core::fmt` (≈ 3 KB of flash) for this one log
+/// line; its source line is named instead.
 #[panic_handler]
 fn panic(info: &core::panic::PanicInfo) -> ! {
     power_stage_off();
-    defmt::error!("panic, power stage off: {}", defmt::Display2Format(info));
+    let (file, line, column) = info
+        .location()
+        .map_or(("?", 0, 0), |l| (l.file(), l.line(), l.column()));
+    let message = info
+        .message()
+        .as_str()
+        .unwrap_or("(formatted message, see the source line)");
+    defmt::error!(
+        "panic at {=str}:{=u32}:{=u32}, power stage off: {=str}",
+        file,
+        line,
+        column,
+        message
+    );
     wait_for_reset()
 }
 
