@@ -22,6 +22,13 @@
 //!    its least-squares slope over the samples with `0.1 < i/i∞ < 0.9` (a constant sampling
 //!    delay does not change a slope) gives L.
 //!
+//! A board whose encoder gives no absolute angle until it has seen an index pulse (the
+//! B-G431B-ESC1's ABZ encoder) starts with [`Calibration::searching_index`]: step 0, **index
+//! search** ([`CalibrationStep::IndexSearch`]), ramps the vector up at electrical angle 0
+//! over [`RAMP_S`] and then turns it forward at one electrical turn per [`SWEEP_S`] until the
+//! encoder answers, failing with `EncoderFailed` after [`INDEX_SEARCH_TURNS`] mechanical
+//! turns; an encoder that answers at once skips it.
+//!
 //! Throughout, a phase current above `current_max`, a gate-driver or temperature fault, a
 //! non-finite reading or an encoder error ends it (power off) with the reason.
 
@@ -30,7 +37,7 @@ use core::f32::consts::{PI, TAU};
 use protocol::{CalibrationFailure, CalibrationResult, CalibrationStep, FaultCode, MotorConfig};
 
 use crate::foc::sine_duties;
-use crate::hardware::MotorHardware;
+use crate::hardware::{EncoderError, MotorHardware};
 use crate::math::{sin_cos, wrap_once};
 use crate::settings::OFFSET_MAX;
 
@@ -52,11 +59,14 @@ pub const DECAY_S: f32 = 0.05;
 pub const STEP_MAX_S: f32 = 0.02;
 /// Largest modulation (fraction of half the bus voltage) the calibration applies.
 pub const MODULATION_MAX: f32 = 0.5;
+/// Longest index search, mechanical turns.
+pub const INDEX_SEARCH_TURNS: f32 = 1.5;
 /// Smallest current accepted as "the current rose", fraction of the test current.
 pub const CURRENT_MIN_FRACTION: f32 = 0.2;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Phase {
+    IndexSearch,
     OffsetSettle,
     OffsetAverage,
     Ramp,
@@ -157,9 +167,17 @@ impl Calibration {
         }
     }
 
+    /// The same calibration, first turning the rotor until the encoder answers (its index
+    /// has passed); see the module docs.
+    pub fn searching_index(mut self) -> Self {
+        self.phase = Phase::IndexSearch;
+        self
+    }
+
     /// The step the calibration is in.
     pub fn step_name(&self) -> CalibrationStep {
         match self.phase {
+            Phase::IndexSearch => CalibrationStep::IndexSearch,
             Phase::OffsetSettle | Phase::OffsetAverage => CalibrationStep::CurrentOffsets,
             Phase::Ramp | Phase::HoldA => CalibrationStep::Resistance,
             Phase::Sweep | Phase::HoldB => CalibrationStep::Encoder,
@@ -226,6 +244,9 @@ impl Calibration {
         if i.iter().any(|x| x.abs() > self.current_max) {
             return self.finish(hw, Err(CalibrationFailure::Fault(FaultCode::OverCurrent)));
         }
+        if self.phase == Phase::IndexSearch {
+            return self.search_index(hw, angle, bus);
+        }
         let theta = match angle {
             Ok(a) if a.is_finite() => wrap_once(a),
             _ => return self.finish(hw, Err(CalibrationFailure::EncoderFailed)),
@@ -234,6 +255,8 @@ impl Calibration {
         let hz = self.loop_hz;
         self.n += 1;
         match self.phase {
+            // Stepped by `search_index` above, before an angle is required.
+            Phase::IndexSearch => {}
             Phase::OffsetSettle => {
                 hw.disable();
                 if self.n >= periods(OFFSET_SETTLE_S, hz) {
@@ -347,6 +370,45 @@ impl Calibration {
                 self.step_voltage = 0.5 * m * bus;
             }
         }
+        Progress::Running(self.step_name())
+    }
+
+    /// One period of the index search: done once the encoder answers with an `angle`, failed
+    /// if it answers with bad data; while it does not answer, the vector ramps up at
+    /// electrical 0 and then turns forward.
+    fn search_index<H: MotorHardware>(
+        &mut self,
+        hw: &mut H,
+        angle: Result<f32, EncoderError>,
+        bus: f32,
+    ) -> Progress {
+        match angle {
+            Ok(_) => {
+                hw.disable();
+                self.goto(Phase::OffsetSettle);
+                return Progress::Running(self.step_name());
+            }
+            Err(EncoderError::BadData) => {
+                return self.finish(hw, Err(CalibrationFailure::EncoderFailed));
+            }
+            Err(EncoderError::NoResponse) => {}
+        }
+        if bus < 1.0 {
+            let low = CalibrationFailure::Fault(FaultCode::BusUnderVoltage);
+            return self.finish(hw, Err(low));
+        }
+        let hz = self.loop_hz;
+        let (ramp, sweep) = (periods(RAMP_S, hz), periods(SWEEP_S, hz));
+        self.n += 1;
+        let (electrical, volts) = if self.n <= ramp {
+            (0.0, self.voltage * (self.n as f32 / ramp as f32))
+        } else {
+            (TAU * ((self.n - ramp) as f32 / sweep as f32), self.voltage)
+        };
+        if electrical > INDEX_SEARCH_TURNS * TAU * f32::from(self.pole_pairs) {
+            return self.finish(hw, Err(CalibrationFailure::EncoderFailed));
+        }
+        self.drive(hw, electrical, volts, bus);
         Progress::Running(self.step_name())
     }
 

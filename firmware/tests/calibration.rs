@@ -5,6 +5,7 @@
 
 mod support;
 
+use firmware::calibration::{Calibration, Progress, INDEX_SEARCH_TURNS, RAMP_S, SWEEP_S};
 use firmware::hardware::{BusVoltage, CurrentSense, Encoder, EncoderError, GateDriver, PhasePwm};
 use firmware::modes::ArmRefusal;
 use firmware::settings::{self, MemoryStore, SETTINGS_BLOCK_LEN};
@@ -15,7 +16,7 @@ use protocol::{
     SettingsLoad, SettingsOutcome, SettingsRejection, ToBoard, ToHost, PROTOCOL_VERSION,
     SCHEMA_HASH,
 };
-use sim_board::{DelayedPwm, SimMotor, SimMotorParams, StageState};
+use sim_board::{DelayedPwm, IndexedEncoder, SimMotor, SimMotorParams, StageState};
 use support::sim::{sim_joint_config, CURRENT_HZ, TS};
 use support::{board_config, identity, Host};
 
@@ -552,4 +553,98 @@ fn an_invalid_stored_block_is_refused_reported_and_blocks_arm_until_replaced() {
             "{name}"
         );
     }
+}
+
+/// Steps `cal` on `hw` at the loop rate until it finishes (at most `seconds`): the steps it
+/// went through, in order, and its result.
+fn run_direct(
+    cal: &mut Calibration,
+    hw: &mut IndexedEncoder<DelayedPwm>,
+    seconds: f32,
+) -> (
+    Vec<CalibrationStep>,
+    Option<Result<CalibrationResult, CalibrationFailure>>,
+) {
+    let mut steps = Vec::new();
+    for _ in 0..(seconds * CURRENT_HZ as f32) as u32 {
+        let progress = cal.step(hw);
+        hw.inner_mut().step(TS);
+        match progress {
+            Progress::Running(step) => {
+                if steps.last() != Some(&step) {
+                    steps.push(step);
+                }
+            }
+            Progress::Finished(r) => return (steps, Some(r)),
+        }
+    }
+    (steps, None)
+}
+
+#[test]
+fn an_encoder_without_its_index_is_found_by_the_index_search_first() {
+    let truth = true_motor();
+    let motor = configured().joints[0].motor;
+    // The index sits 0.8 rad after where the rotor rests: the angle is read from it.
+    let index = 0.8;
+    let mut hw = IndexedEncoder::new(hardware(truth), index);
+    let mut cal = Calibration::new(&motor, 3.0, 15.0, CURRENT_HZ as f32).searching_index();
+    let (steps, result) = run_direct(&mut cal, &mut hw, 8.0);
+    println!("steps {steps:?}, result {result:?}");
+    assert_eq!(
+        steps,
+        [
+            CalibrationStep::IndexSearch,
+            CalibrationStep::CurrentOffsets,
+            CalibrationStep::Resistance,
+            CalibrationStep::Encoder,
+            CalibrationStep::Inductance
+        ]
+    );
+    let r = match result {
+        Some(Ok(r)) => r,
+        other => panic!("no result: {other:?}"),
+    };
+    assert!(hw.indexed());
+    // electrical = 7·θ + 1 with θ = θ_index + 0.8: the offset from the index is 1 + 7·0.8.
+    let want = 1.0 + 7.0 * index;
+    assert!(
+        circular_error(r.encoder_offset, want) < 0.05,
+        "{} vs {want}",
+        r.encoder_offset
+    );
+    assert_eq!(r.encoder_direction, 1);
+    assert!((r.resistance - 0.5).abs() < 0.05, "R {}", r.resistance);
+    assert!(!hw.inner().is_enabled(), "power off at the end");
+}
+
+#[test]
+fn the_index_search_gives_up_after_one_and_a_half_turns_and_skips_an_absolute_encoder() {
+    let motor = configured().joints[0].motor;
+    // An encoder that never answers: the vector turns 1.5 mechanical turns, then fails.
+    let mut hw = IndexedEncoder::without_index(hardware(true_motor()));
+    let mut cal = Calibration::new(&motor, 3.0, 15.0, CURRENT_HZ as f32).searching_index();
+    let mut periods = 0u32;
+    let result = loop {
+        periods += 1;
+        match cal.step(&mut hw) {
+            Progress::Running(step) => assert_eq!(step, CalibrationStep::IndexSearch),
+            Progress::Finished(r) => break r,
+        }
+        hw.inner_mut().step(TS);
+        assert!(periods < 20 * CURRENT_HZ, "no end");
+    };
+    assert_eq!(result, Err(CalibrationFailure::EncoderFailed));
+    let seconds = periods as f32 / CURRENT_HZ as f32;
+    // Ramp 0.1 s, then 1.5 · 7 electrical turns at 0.5 s each.
+    let want = RAMP_S + INDEX_SEARCH_TURNS * 7.0 * SWEEP_S;
+    assert!((seconds - want).abs() < 0.01, "{seconds} s vs {want} s");
+    // An encoder that answers at once goes straight to the offsets.
+    let mut plain = hardware(true_motor());
+    let mut cal = Calibration::new(&motor, 3.0, 15.0, CURRENT_HZ as f32).searching_index();
+    assert_eq!(cal.step_name(), CalibrationStep::IndexSearch);
+    assert_eq!(
+        cal.step(&mut plain),
+        Progress::Running(CalibrationStep::CurrentOffsets)
+    );
 }

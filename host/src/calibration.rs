@@ -14,6 +14,7 @@ pub fn step_line(joint: u8, step: CalibrationStep) -> String {
         CalibrationStep::Resistance => "phase resistance (rotor locked at electrical 0)",
         CalibrationStep::Encoder => "encoder direction and offset (one electrical turn)",
         CalibrationStep::Inductance => "phase inductance (voltage step on the d axis)",
+        CalibrationStep::IndexSearch => "encoder index search (the field turns the rotor forward)",
     };
     format!("joint {joint}: {what}")
 }

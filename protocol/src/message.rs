@@ -571,6 +571,10 @@ pub enum CalibrationStep {
     Encoder,
     /// A voltage step along the locked d axis: the current's rise time gives L.
     Inductance,
+    /// Before the others, only on a board whose incremental encoder has not seen its index
+    /// since power-on (no absolute angle yet): the vector turns forward until it has, at
+    /// most 1.5 mechanical turns.
+    IndexSearch,
 }
 
 /// What a calibration measured on one joint.

@@ -35,6 +35,7 @@
 
 pub mod delayed;
 pub mod faults;
+pub mod indexed;
 pub mod inverter;
 pub mod mechanics;
 pub mod motor;
@@ -48,6 +49,7 @@ pub mod ziggurat;
 
 pub use delayed::DelayedPwm;
 pub use faults::{ActiveFaults, FaultKind, FaultPlan, RandomFaults, ScheduledFault};
+pub use indexed::IndexedEncoder;
 pub use inverter::StageState;
 pub use mechanics::{Gravity, JointMechanics};
 pub use motor::{EnergyLedger, SimMotor};
