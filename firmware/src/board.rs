@@ -18,7 +18,7 @@
 //! joint's raw hardware instead of the current loop (which keeps tracking the rotor, so the
 //! turn count survives); Stop aborts it.
 
-use protocol::MotorConfig;
+use protocol::{JointSettings, MotorConfig};
 
 use crate::calibration::{Calibration, Progress};
 use crate::controller::{BoardIdentity, Controller};
@@ -38,6 +38,37 @@ pub struct Correction {
     pub reversed: bool,
     /// Subtracted from each phase current, A.
     pub offsets: [f32; 3],
+}
+
+impl Correction {
+    /// The correction of a joint with stored settings `joint` (none: no correction) on
+    /// hardware whose encoder already reads reversed when `reading_reversed` (a board that
+    /// applies the stored direction in the encoder peripheral at boot): reversed when the
+    /// stored `encoder_direction` and the hardware's disagree; the stored calibration's
+    /// current-sense offsets, A.
+    pub fn for_joint(joint: Option<&JointSettings>, reading_reversed: bool) -> Self {
+        let stored_reversed = joint.is_some_and(|s| s.encoder_direction < 0);
+        Self {
+            reversed: stored_reversed != reading_reversed,
+            offsets: joint
+                .and_then(|s| s.calibration)
+                .map_or([0.0; 3], |c| c.current_offsets),
+        }
+    }
+}
+
+/// `motor` with a joint's stored calibration applied: its encoder offset (rad), resistance
+/// (Ω) and inductance (H) replace the configured ones; unchanged without one.
+pub fn calibrated_motor(motor: &MotorConfig, joint: Option<&JointSettings>) -> MotorConfig {
+    match joint.and_then(|s| s.calibration) {
+        Some(c) => MotorConfig {
+            encoder_offset: c.encoder_offset,
+            resistance: c.resistance,
+            inductance: c.inductance,
+            ..*motor
+        },
+        None => *motor,
+    }
 }
 
 /// A joint's hardware seen through its [`Correction`].
@@ -284,26 +315,13 @@ impl<H: MotorHardware, const J: usize, S: SettingsStore> Board<H, J, S> {
         let loop_hz = self.controller.identity().current_loop_hz as f32;
         for (j, stage) in self.stages.iter_mut().enumerate() {
             let joint = self.controller.board_settings().joints.get(j).copied();
-            let reversed = joint.is_some_and(|s| s.encoder_direction < 0);
-            let calibration = joint.and_then(|s| s.calibration);
-            let correction = Correction {
-                reversed,
-                offsets: calibration.map_or([0.0; 3], |c| c.current_offsets),
-            };
+            let correction = Correction::for_joint(joint.as_ref(), false);
             if correction.reversed != self.corrections[j].reversed {
                 stage.current_loop_mut().restart_turns();
             }
             self.corrections[j] = correction;
             if let Some((motor, current_max)) = self.controller.motor_config(j) {
-                let motor = match calibration {
-                    Some(c) => MotorConfig {
-                        encoder_offset: c.encoder_offset,
-                        resistance: c.resistance,
-                        inductance: c.inductance,
-                        ..motor
-                    },
-                    None => motor,
-                };
+                let motor = calibrated_motor(&motor, joint.as_ref());
                 stage.configure(&motor, current_max, loop_hz);
             }
             stage.end_period();

@@ -27,7 +27,9 @@
 //! search** ([`CalibrationStep::IndexSearch`]), ramps the vector up at electrical angle 0
 //! over [`RAMP_S`] and then turns it forward at one electrical turn per [`SWEEP_S`] until the
 //! encoder answers, failing with `EncoderFailed` after [`INDEX_SEARCH_TURNS`] mechanical
-//! turns; an encoder that answers at once skips it.
+//! turns; then holds the vector for [`HOLD_S`] (the rotor comes to rest), ramps it down over
+//! [`RAMP_S`] and applies zero volts for [`OFFSET_SETTLE_S`], so that no current is left when
+//! the power goes off for the offsets. An encoder that answers at once skips it.
 //!
 //! Throughout, a phase current above `current_max`, a gate-driver or temperature fault, a
 //! non-finite reading or an encoder error ends it (power off) with the reason.
@@ -67,6 +69,8 @@ pub const CURRENT_MIN_FRACTION: f32 = 0.2;
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Phase {
     IndexSearch,
+    /// The index has passed with the vector at this electrical angle, rad: ramp it down.
+    IndexRelease(f32),
     OffsetSettle,
     OffsetAverage,
     Ramp,
@@ -177,7 +181,7 @@ impl Calibration {
     /// The step the calibration is in.
     pub fn step_name(&self) -> CalibrationStep {
         match self.phase {
-            Phase::IndexSearch => CalibrationStep::IndexSearch,
+            Phase::IndexSearch | Phase::IndexRelease(_) => CalibrationStep::IndexSearch,
             Phase::OffsetSettle | Phase::OffsetAverage => CalibrationStep::CurrentOffsets,
             Phase::Ramp | Phase::HoldA => CalibrationStep::Resistance,
             Phase::Sweep | Phase::HoldB => CalibrationStep::Encoder,
@@ -257,6 +261,19 @@ impl Calibration {
         match self.phase {
             // Stepped by `search_index` above, before an angle is required.
             Phase::IndexSearch => {}
+            Phase::IndexRelease(angle) => {
+                // Held until the rotor rests, down to zero, and zero (the windings shorted
+                // through the bridge) while the current decays, before the power goes off:
+                // no current is left to freewheel while the offsets are measured.
+                let (hold, ramp) = (periods(HOLD_S, hz), periods(RAMP_S, hz));
+                let down = self.n.saturating_sub(hold) as f32 / ramp as f32;
+                let left = 1.0 - down.min(1.0);
+                self.drive(hw, angle, self.voltage * left, bus);
+                if self.n >= hold + ramp + periods(OFFSET_SETTLE_S, hz) {
+                    hw.disable();
+                    self.goto(Phase::OffsetSettle);
+                }
+            }
             Phase::OffsetSettle => {
                 hw.disable();
                 if self.n >= periods(OFFSET_SETTLE_S, hz) {
@@ -382,10 +399,21 @@ impl Calibration {
         angle: Result<f32, EncoderError>,
         bus: f32,
     ) -> Progress {
+        let hz = self.loop_hz;
+        let (ramp, sweep) = (periods(RAMP_S, hz), periods(SWEEP_S, hz));
+        let electrical = if self.n <= ramp {
+            0.0
+        } else {
+            TAU * ((self.n - ramp) as f32 / sweep as f32)
+        };
         match angle {
-            Ok(_) => {
-                hw.disable();
+            // An encoder that answers at once needs no search.
+            Ok(_) if self.n == 0 => {
                 self.goto(Phase::OffsetSettle);
+                return Progress::Running(self.step_name());
+            }
+            Ok(_) => {
+                self.goto(Phase::IndexRelease(electrical));
                 return Progress::Running(self.step_name());
             }
             Err(EncoderError::BadData) => {
@@ -397,8 +425,6 @@ impl Calibration {
             let low = CalibrationFailure::Fault(FaultCode::BusUnderVoltage);
             return self.finish(hw, Err(low));
         }
-        let hz = self.loop_hz;
-        let (ramp, sweep) = (periods(RAMP_S, hz), periods(SWEEP_S, hz));
         self.n += 1;
         let (electrical, volts) = if self.n <= ramp {
             (0.0, self.voltage * (self.n as f32 / ramp as f32))

@@ -615,6 +615,9 @@ fn an_encoder_without_its_index_is_found_by_the_index_search_first() {
     );
     assert_eq!(r.encoder_direction, 1);
     assert!((r.resistance - 0.5).abs() < 0.05, "R {}", r.resistance);
+    for (got, want) in r.current_offsets.iter().zip(truth.adc_offset) {
+        assert!((got - want).abs() < 0.02, "offset {got} vs {want}");
+    }
     assert!(!hw.inner().is_enabled(), "power off at the end");
 }
 

@@ -18,7 +18,7 @@ use crate::cycle_counter::DwtCycles;
 use crate::flash_store::FlashStore;
 use crate::glue::{
     led_pattern, BoardMotor, BreakNews, BreakWatch, CalibrationReport, CalibrationStart,
-    CurrentGlue, Exchange, ServoGlue,
+    CurrentGlue, Exchange, LinkEnd, ServoGlue,
 };
 use crate::gpio::{Button, Led};
 use crate::link::Link;
@@ -159,14 +159,17 @@ impl ServoTask {
         let mut out = [CurrentCommand::default()];
         controller.servo_tick(&[feedback], &mut out);
         let mode = controller.mode();
-        let plan = self.glue.plan(
+        let joint = controller.board_settings().joints.first().copied();
+        let mut plan = self.glue.plan(
             controller.config_generation(),
-            controller.motor_config(0),
+            controller.motor_config(0).map(|(m, c)| (m, c, joint)),
             controller.servo_hz(),
             mode,
             self.button.pressed(),
             feedback.bus_voltage,
         );
+        plan.link_start = controller.take_calibration_start().map(|r| r.current);
+        plan.link_abort = controller.calibration_abort_requested();
         let back = exchange.lock(|x| x.hand_over(out[0], &plan));
         self.log_breaks(back.breaks);
         let Self {
@@ -174,9 +177,31 @@ impl ServoTask {
         } = self;
         let temperature = scaling::ntc_celsius(back.ntc_raw);
         controller.set_board_temperature(temperature);
-        // Calibration over the link is not implemented on this board yet (the button starts
-        // the encoder calibration): refuse it rather than leave it pending.
-        controller.refuse_calibration();
+        // The link calibration runs in the current loop; its step and end go to the
+        // controller, which reports them and stores a result (below).
+        if let Some(step) = back.link_step {
+            controller.calibration_progress(0, step);
+        }
+        match back.link_end {
+            Some(LinkEnd::Finished(result)) => {
+                match &result {
+                    Ok(r) => defmt::info!(
+                        "link calibration done: R {} Ω, L {} H, encoder offset {} rad, direction {}",
+                        r.resistance,
+                        r.inductance,
+                        r.encoder_offset,
+                        r.encoder_direction
+                    ),
+                    Err(_) => defmt::warn!("link calibration failed (reported to the host)"),
+                }
+                controller.calibration_finished(0, result);
+            }
+            Some(LinkEnd::Aborted) => {
+                defmt::info!("link calibration aborted, power stage off");
+                controller.calibration_aborted();
+            }
+            None => {}
+        }
         // Settings writes: only ever pending while Stopped (the controller refuses
         // SetSettings otherwise). The erase stalls the chip for up to 40 ms (flash_store.rs).
         if let Some(pending) = controller.pending_store() {

@@ -9,8 +9,19 @@
 //!   off when the servo has stalled (and tells the caller to stop feeding the watchdog), steps
 //!   `firmware::JointStage` or the calibration, and says when a servo tick is due.
 //! - [`ServoGlue::plan`]: a servo tick's decisions: hand a new configuration down (once per
-//!   accepted Configure), the current-loop divider, a calibration start on a button press
-//!   while Stopped.
+//!   accepted Configure, with the joint's stored settings), the current-loop divider, a
+//!   calibration start on a button press while Stopped.
+//! - The link-started calibration (`ToBoard::Calibrate`): the firmware core's
+//!   `firmware::calibration::Calibration`, what the rig and the QEMU board run, here preceded
+//!   by its index search (the ABZ encoder has no absolute angle before its index). The servo
+//!   hands the start and abort requests down ([`ServoPlan::link_start`],
+//!   [`ServoPlan::link_abort`]) and the step and end back ([`Handback::link_step`],
+//!   [`Handback::link_end`]) to the controller. Its result's `encoder_direction` is
+//!   relative to the raw counting direction ([`in_stored_direction`]); at the next Configure
+//!   the stored calibration replaces the configured encoder offset, R and L and its
+//!   current-sense offsets are subtracted, and a stored direction the encoder peripheral does
+//!   not apply yet (it takes the stored one at boot) is applied in software
+//!   (`firmware::board::Corrected`).
 //! - [`Exchange`]: the only state the two share (an RTIC resource on the chip), with
 //!   [`Exchange::take_feedback`] and [`Exchange::hand_over`] for the servo's two locks.
 
@@ -18,9 +29,28 @@ use crate::board::{PWM_HZ, SERVO_HZ_DEFAULT};
 use crate::calibration::{Calibration, CalibrationSettings, Outcome};
 use crate::heartbeat::ServoHeartbeat;
 use crate::over_current::BreakEvent;
-use firmware::hardware::MotorHardware;
+use firmware::board::{calibrated_motor, Corrected, Correction};
+use firmware::calibration::{self as link, Progress};
+use firmware::hardware::{Encoder, MotorHardware};
 use firmware::{CurrentCommand, CurrentFeedback, JointStage, PowerStage};
-use protocol::{Mode, MotorConfig};
+use protocol::{
+    CalibrationFailure, CalibrationResult, CalibrationStep, FaultCode, JointSettings, Mode,
+    MotorConfig,
+};
+
+/// A motor configuration handed to the current loop: the motor, `current_max` (A) and the
+/// joint's stored settings (direction, calibration) at the time of the Configure.
+pub type Reconfigure = (MotorConfig, f32, Option<JointSettings>);
+
+/// How a link-started calibration ended, for the controller.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum LinkEnd {
+    /// Finished: measured (`encoder_direction` relative to the raw counting direction,
+    /// see [`in_stored_direction`]), or why not.
+    Finished(Result<CalibrationResult, CalibrationFailure>),
+    /// Aborted on the controller's request (Stop or AbortCalibration): power stage off.
+    Aborted,
+}
 
 /// How a calibration run ended, as the servo task reports it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -54,13 +84,20 @@ pub struct Exchange {
     pub current_cycles: u32,
     /// Overruns seen since the servo last looked.
     pub overruns: u32,
-    /// A new motor configuration and `current_max` (A) for the current loop (after
-    /// Configure was accepted).
-    pub reconfigure: Option<(MotorConfig, f32)>,
+    /// A new motor configuration for the current loop (after Configure was accepted).
+    pub reconfigure: Option<Reconfigure>,
     /// A calibration the servo asks the current loop to start.
     pub calibration_request: Option<CalibrationSettings>,
     /// How the last calibration ended (taken by the servo).
     pub calibration_report: Option<CalibrationReport>,
+    /// A link calibration the servo asks the current loop to start: the test current, A.
+    pub link_request: Option<f32>,
+    /// The controller asks for the running link calibration to be aborted.
+    pub link_abort: bool,
+    /// The step the running link calibration is in.
+    pub link_step: Option<CalibrationStep>,
+    /// How the last link calibration ended (taken by the servo).
+    pub link_end: Option<LinkEnd>,
     /// Whether a calibration is running.
     pub calibrating: bool,
     /// Whether the encoder has seen its index (angle is absolute).
@@ -85,6 +122,10 @@ pub struct Exchange {
 pub struct Handback {
     /// How the last calibration ended, once.
     pub report: Option<CalibrationReport>,
+    /// The step the running link calibration is in.
+    pub link_step: Option<CalibrationStep>,
+    /// How the last link calibration ended, once.
+    pub link_end: Option<LinkEnd>,
     /// Whether a calibration is running.
     pub calibrating: bool,
     /// Whether the encoder has seen its index.
@@ -113,6 +154,10 @@ impl Exchange {
             reconfigure: None,
             calibration_request: None,
             calibration_report: None,
+            link_request: None,
+            link_abort: false,
+            link_step: None,
+            link_end: None,
             calibrating: false,
             encoder_indexed: false,
             encoder_reversed: false,
@@ -151,8 +196,14 @@ impl Exchange {
                 self.calibration_request = Some(settings);
             }
         }
+        if let Some(current) = plan.link_start {
+            self.link_request = Some(current);
+        }
+        self.link_abort |= plan.link_abort;
         Handback {
             report: self.calibration_report.take(),
+            link_step: self.link_step,
+            link_end: self.link_end.take(),
             calibrating: self.calibrating,
             indexed: self.encoder_indexed,
             reversed: self.encoder_reversed,
@@ -197,8 +248,10 @@ pub struct PeriodOutcome {
 /// and a running calibration.
 pub struct CurrentGlue {
     stage: JointStage,
-    motor_config: Option<(MotorConfig, f32)>,
+    motor_config: Option<Reconfigure>,
+    correction: Correction,
     calibration: Option<Calibration>,
+    link: Option<link::Calibration>,
     reversed_once: bool,
 }
 
@@ -208,7 +261,9 @@ impl CurrentGlue {
         Self {
             stage: JointStage::new(),
             motor_config: None,
+            correction: Correction::default(),
             calibration: None,
+            link: None,
             reversed_once: false,
         }
     }
@@ -218,11 +273,24 @@ impl CurrentGlue {
         &self.stage
     }
 
-    /// Applies the motor configuration (again): PI states cleared, turn count kept; the
-    /// hardware trip follows `current_max`.
+    /// The correction applied to the motor's readings (stored direction not yet applied
+    /// by the encoder peripheral, stored current-sense offsets).
+    pub fn correction(&self) -> Correction {
+        self.correction
+    }
+
+    /// Applies the motor configuration (again) with the joint's stored settings: PI states
+    /// cleared, turn count kept (restarted when the direction the readings are corrected to
+    /// changes); the hardware trip follows `current_max`.
     fn apply_config<M: BoardMotor>(&mut self, motor: &mut M) {
-        if let Some((config, current_max)) = &self.motor_config {
-            self.stage.configure(config, *current_max, PWM_HZ as f32);
+        if let Some((config, current_max, joint)) = &self.motor_config {
+            let correction = Correction::for_joint(joint.as_ref(), motor.encoder_reversed());
+            if correction.reversed != self.correction.reversed {
+                self.stage.current_loop_mut().restart_turns();
+            }
+            self.correction = correction;
+            let config = calibrated_motor(config, joint.as_ref());
+            self.stage.configure(&config, *current_max, PWM_HZ as f32);
             motor.set_trip_current_max(*current_max);
         }
     }
@@ -242,6 +310,9 @@ impl CurrentGlue {
                 x.calibrating = true;
             }
         }
+        if let Some(current) = x.link_request.take() {
+            self.start_link(current, x);
+        }
         let servo_alive = x.heartbeat.period(x.divider);
         let command = if servo_alive {
             x.command
@@ -250,8 +321,16 @@ impl CurrentGlue {
         };
         if self.calibration.is_some() {
             self.calibration_step(motor, x, servo_alive);
+        } else if self.link.is_some() {
+            self.link_step(motor, x, servo_alive);
         } else {
-            self.stage.step(motor, &command);
+            if x.link_abort {
+                // Nothing runs (it just ended): the controller still waits for the answer.
+                x.link_abort = false;
+                x.link_end.get_or_insert(LinkEnd::Aborted);
+            }
+            self.stage
+                .step(&mut Corrected::new(motor, self.correction), &command);
         }
         x.ticks_in_period += 1;
         let servo_due = x.ticks_in_period >= x.divider;
@@ -337,6 +416,117 @@ impl CurrentGlue {
     }
 }
 
+impl CurrentGlue {
+    /// Starts the link calibration with test current `current` (A), or answers why not:
+    /// another calibration runs or the power is on (`NotStopped`), no configuration
+    /// (`NotConfigured`).
+    fn start_link(&mut self, current: f32, x: &mut Exchange) {
+        let refused = if x.calibrating || x.command.power != PowerStage::Off {
+            Some(CalibrationFailure::NotStopped)
+        } else if self.motor_config.is_none() {
+            Some(CalibrationFailure::NotConfigured)
+        } else {
+            None
+        };
+        match (refused, &self.motor_config) {
+            (None, Some((motor, current_max, _))) => {
+                let cal = link::Calibration::new(motor, current, *current_max, PWM_HZ as f32);
+                self.link = Some(cal.searching_index());
+                x.calibrating = true;
+                x.link_step = None;
+            }
+            (refused, _) => {
+                let f = refused.unwrap_or(CalibrationFailure::NotConfigured);
+                x.link_end = Some(LinkEnd::Finished(Err(f)));
+            }
+        }
+    }
+
+    /// One period of the link calibration on the raw motor (the stored corrections are not
+    /// applied: it measures them); folds its feedback. Out of line (in flash on the chip).
+    #[inline(never)]
+    fn link_step<M: BoardMotor>(&mut self, motor: &mut M, x: &mut Exchange, servo_alive: bool) {
+        let Some(cal) = self.link.as_mut() else {
+            return;
+        };
+        let hardware_trip = motor.take_hardware_trip();
+        let end = if x.link_abort {
+            x.link_abort = false;
+            cal.abort(motor);
+            Some(LinkEnd::Aborted)
+        } else if let Some(r) =
+            calibration_abort(servo_alive, x.command.power, hardware_trip, false, false)
+        {
+            // Over-temperature, gate faults and the software over-current limit are the
+            // calibration's own checks.
+            cal.abort(motor);
+            Some(LinkEnd::Finished(Err(link_failure(r))))
+        } else {
+            match cal.step(motor) {
+                Progress::Running(step) => {
+                    x.link_step = Some(step);
+                    None
+                }
+                Progress::Finished(r) => {
+                    let reversed = motor.encoder_reversed();
+                    Some(LinkEnd::Finished(
+                        r.map(|c| in_stored_direction(c, reversed)),
+                    ))
+                }
+            }
+        };
+        let reading = Corrected::new(motor, self.correction).angle();
+        let rotor = self.stage.current_loop_mut().track_rotor(reading);
+        if let Some(end) = end {
+            self.link = None;
+            x.link_step = None;
+            x.link_end = Some(end);
+            x.calibrating = false;
+            self.apply_config(motor);
+        }
+        self.stage.fold(CurrentFeedback {
+            rotor,
+            bus_voltage: motor.bus_voltage(),
+            gate_fault: motor.fault(),
+            over_temperature: motor.over_temperature(),
+            ..CurrentFeedback::EMPTY
+        });
+    }
+}
+
+/// A link calibration's result with its `encoder_direction` made relative to the raw
+/// counting direction: the calibration measured it on the encoder as it counts now, which
+/// is reversed when `reading_reversed` (the stored direction −1 applied at boot, or the
+/// button routine's flip). What is stored is what the encoder peripheral applies at boot.
+pub fn in_stored_direction(
+    mut result: CalibrationResult,
+    reading_reversed: bool,
+) -> CalibrationResult {
+    if reading_reversed {
+        result.encoder_direction = -result.encoder_direction;
+    }
+    result
+}
+
+/// The controller's name for why the glue stopped a link calibration: the host asked for
+/// power → `NotStopped`; the servo stalled → `Fault(InterruptOverrun)` (the watchdog resets
+/// the chip next); the hardware trip → `Fault(OverCurrent)`; the rest as their faults.
+pub fn link_failure(report: CalibrationReport) -> CalibrationFailure {
+    match report {
+        CalibrationReport::AbortedByCommand => CalibrationFailure::NotStopped,
+        CalibrationReport::AbortedServoStalled => {
+            CalibrationFailure::Fault(FaultCode::InterruptOverrun)
+        }
+        CalibrationReport::AbortedOverTemperature => {
+            CalibrationFailure::Fault(FaultCode::OverTemperature)
+        }
+        CalibrationReport::AbortedGateFault => CalibrationFailure::Fault(FaultCode::GateDriver),
+        CalibrationReport::AbortedOverCurrent | CalibrationReport::Finished(_) => {
+            CalibrationFailure::Fault(FaultCode::OverCurrent)
+        }
+    }
+}
+
 impl Default for CurrentGlue {
     fn default() -> Self {
         Self::new()
@@ -383,12 +573,17 @@ pub enum CalibrationStart {
 /// A servo tick's decisions for the current loop.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ServoPlan {
-    /// A newly accepted motor configuration and `current_max` (A), once per Configure.
-    pub reconfigure: Option<(MotorConfig, f32)>,
+    /// A newly accepted motor configuration (with `current_max`, A, and the stored
+    /// settings), once per Configure.
+    pub reconfigure: Option<Reconfigure>,
     /// Current-loop periods per servo tick.
     pub divider: u32,
     /// Whether to start a calibration.
     pub calibration: CalibrationStart,
+    /// A link calibration to start (`Controller::take_calibration_start`): test current, A.
+    pub link_start: Option<f32>,
+    /// Whether the controller asks for the link calibration to be aborted.
+    pub link_abort: bool,
 }
 
 /// The calibration's target current for a configured `current_max`: 20 % of it, at most
@@ -423,12 +618,14 @@ impl ServoGlue {
     }
 
     /// Plans one tick from the controller's state after its `servo_tick`: its configuration
-    /// `generation` and `motor_config` (joint 0's motor and `current_max`, A), `servo_hz`
-    /// (Hz) and `mode`; the button level `pressed`, and the last measured `bus_voltage` (V).
+    /// `generation` and `motor_config` (joint 0's motor, `current_max` in A, and stored
+    /// settings), `servo_hz` (Hz) and `mode`; the button level `pressed`, and the last
+    /// measured `bus_voltage` (V). The link calibration fields are left empty (the servo
+    /// sets them from the controller).
     pub fn plan(
         &mut self,
         generation: u32,
-        motor_config: Option<(MotorConfig, f32)>,
+        motor_config: Option<Reconfigure>,
         servo_hz: u32,
         mode: Mode,
         pressed: bool,
@@ -444,7 +641,7 @@ impl ServoGlue {
         self.button_was_pressed = pressed;
         let calibration = if press && mode == Mode::Stopped {
             match motor_config {
-                Some((motor, current_max)) => {
+                Some((motor, current_max, _)) => {
                     CalibrationStart::Start(CalibrationSettings::for_motor(
                         motor.pole_pairs,
                         motor.resistance,
@@ -462,6 +659,8 @@ impl ServoGlue {
             reconfigure,
             divider: servo_divider(servo_hz),
             calibration,
+            link_start: None,
+            link_abort: false,
         }
     }
 }
@@ -566,6 +765,7 @@ mod tests {
     use firmware::hardware::{
         BusVoltage, CurrentSense, Encoder, EncoderError, GateDriver, PhasePwm,
     };
+    use sim_board::{DelayedPwm, IndexedEncoder, SimMotor, SimMotorParams};
 
     /// A motor stage whose readings the test sets and whose outputs it reads.
     struct Mock {
@@ -691,7 +891,7 @@ mod tests {
 
     fn configured(current_max: f32) -> (CurrentGlue, Mock, Exchange) {
         let (mut glue, mut m, mut x) = (CurrentGlue::new(), Mock::new(), Exchange::new());
-        x.reconfigure = Some((motor(), current_max));
+        x.reconfigure = Some((motor(), current_max, None));
         servo_period(&mut glue, &mut m, &mut x);
         (glue, m, x)
     }
@@ -709,7 +909,7 @@ mod tests {
         println!("before Configure: {before:?}");
         assert_eq!(before.map(|r| r.turns), Ok(2));
         // A new Configure arrives; the rotor moves on a little.
-        x.reconfigure = Some((motor(), 8.0));
+        x.reconfigure = Some((motor(), 8.0, None));
         servo_period(&mut glue, &mut m, &mut x);
         m.angle = Ok(1.0);
         servo_period(&mut glue, &mut m, &mut x);
@@ -844,6 +1044,220 @@ mod tests {
         }
     }
 
+    /// The link calibration's test current, A.
+    const LINK_CURRENT: f32 = 3.0;
+
+    #[test]
+    fn a_link_calibration_is_refused_unconfigured_or_powered_and_answers_each_abort() {
+        let (mut glue, mut m, mut x) = (CurrentGlue::new(), Mock::new(), Exchange::new());
+        x.link_request = Some(LINK_CURRENT);
+        glue.period(&mut m, &mut x);
+        let refused = |f| Some(LinkEnd::Finished(Err(f)));
+        assert_eq!(
+            x.link_end.take(),
+            refused(CalibrationFailure::NotConfigured)
+        );
+        let (mut glue, mut m, mut x) = configured(10.0);
+        x.command = DRIVE;
+        x.link_request = Some(LINK_CURRENT);
+        glue.period(&mut m, &mut x);
+        assert_eq!(x.link_end.take(), refused(CalibrationFailure::NotStopped));
+        assert!(!x.calibrating);
+        // Each way a running one ends: power off, the current loop's configuration back.
+        type Setup = fn(&mut Mock, &mut Exchange);
+        let cases: [(Setup, LinkEnd); 4] = [
+            (|_, x| x.link_abort = true, LinkEnd::Aborted),
+            (
+                |_, x| x.command = DRIVE,
+                LinkEnd::Finished(Err(CalibrationFailure::NotStopped)),
+            ),
+            (
+                |m, _| m.hardware_trip = true,
+                LinkEnd::Finished(Err(CalibrationFailure::Fault(FaultCode::OverCurrent))),
+            ),
+            (
+                |m, _| m.currents = [0.0, 11.0, -11.0],
+                LinkEnd::Finished(Err(CalibrationFailure::Fault(FaultCode::OverCurrent))),
+            ),
+        ];
+        for (setup, want) in cases {
+            let (mut glue, mut m, mut x) = configured(10.0);
+            // No index yet: the search drives the vector.
+            m.angle = Err(EncoderError::NoResponse);
+            x.link_request = Some(LINK_CURRENT);
+            for _ in 0..100 {
+                glue.period(&mut m, &mut x);
+                x.take_feedback();
+            }
+            assert!(x.calibrating && m.enabled, "{want:?}: searching");
+            assert_eq!(x.link_step, Some(CalibrationStep::IndexSearch));
+            m.trip_current_max = None;
+            setup(&mut m, &mut x);
+            glue.period(&mut m, &mut x);
+            assert_eq!(x.link_end.take(), Some(want));
+            assert!(!x.calibrating && !m.enabled && !x.link_abort, "{want:?}");
+            assert_eq!(x.link_step, None);
+            assert_eq!(m.trip_current_max, Some(10.0), "{want:?}: configured again");
+        }
+        // An abort that finds nothing running (it had just ended) is still answered.
+        let (mut glue, mut m, mut x) = configured(10.0);
+        x.link_abort = true;
+        glue.period(&mut m, &mut x);
+        assert_eq!(x.link_end, Some(LinkEnd::Aborted));
+        assert!(!x.link_abort);
+    }
+
+    #[test]
+    fn the_stored_direction_is_relative_to_the_raw_counting_and_corrected_at_configure() {
+        let r = CalibrationResult {
+            current_offsets: [0.01, -0.02, 0.005],
+            encoder_offset: 1.2,
+            encoder_direction: 1,
+            resistance: 0.45,
+            inductance: 2.5e-4,
+        };
+        assert_eq!(in_stored_direction(r, false).encoder_direction, 1);
+        assert_eq!(in_stored_direction(r, true).encoder_direction, -1);
+        let reversed = CalibrationResult {
+            encoder_direction: -1,
+            ..r
+        };
+        assert_eq!(in_stored_direction(reversed, true).encoder_direction, 1);
+        // Configure with stored settings: offsets subtracted; the direction corrected in
+        // software only where the encoder peripheral does not already count that way.
+        for (stored, peripheral_reversed, want_reversed) in [
+            (1, false, false),
+            (-1, false, true),
+            (-1, true, false),
+            (1, true, true),
+        ] {
+            let (mut glue, mut m, mut x) = (CurrentGlue::new(), Mock::new(), Exchange::new());
+            m.reversed = peripheral_reversed;
+            let joint = JointSettings {
+                encoder_counts: 4000,
+                encoder_direction: stored,
+                calibration: Some(r),
+            };
+            x.reconfigure = Some((motor(), 10.0, Some(joint)));
+            servo_period(&mut glue, &mut m, &mut x);
+            let c = glue.correction();
+            assert_eq!(c.reversed, want_reversed, "{stored} {peripheral_reversed}");
+            assert_eq!(c.offsets, r.current_offsets);
+        }
+        // Without stored settings nothing is corrected.
+        let (glue, _, _) = configured(10.0);
+        assert_eq!(glue.correction(), Correction::default());
+    }
+
+    /// sim-board's motor behind an ABZ encoder as the board's stage: the encoder peripheral
+    /// counts forward, there is no hardware trip.
+    impl BoardMotor for IndexedEncoder<DelayedPwm> {
+        fn reverse_encoder(&mut self) {
+            panic!("only the button calibration flips the encoder peripheral");
+        }
+        fn encoder_indexed(&self) -> bool {
+            self.indexed()
+        }
+        fn encoder_reversed(&self) -> bool {
+            false
+        }
+        fn ntc_raw(&self) -> u16 {
+            1300
+        }
+        fn set_trip_current_max(&mut self, _current_max: f32) {}
+        fn breaks(&self) -> (u32, BreakEvent, f32) {
+            (0, BreakEvent::default(), f32::INFINITY)
+        }
+    }
+
+    /// Circular distance of two angles, rad.
+    fn circular_error(a: f32, b: f32) -> f32 {
+        let d = (a - b).rem_euclid(TAU);
+        d.min(TAU - d)
+    }
+
+    #[test]
+    fn a_link_calibration_searches_the_index_measures_the_motor_and_is_applied_at_configure() {
+        let truth = SimMotorParams {
+            encoder_offset: 1.0,
+            ..SimMotorParams::default()
+        };
+        let index = 0.8;
+        // Electrical = 7·θ + 1 with θ measured from the index 0.8 rad on.
+        let want = 1.0 + 7.0 * index;
+        // Configured with datasheet values: R 0.6 Ω (true 0.5) and an encoder offset half an
+        // electrical turn off, which would drive a positive q current backwards.
+        let nominal = MotorConfig {
+            resistance: 0.6,
+            encoder_offset: want + core::f32::consts::PI,
+            ..truth.motor_config(6000.0)
+        };
+        let sim = SimMotor::new(truth, 7).expect("valid sim parameters");
+        let mut hw = IndexedEncoder::new(DelayedPwm::new(sim), index);
+        let (mut glue, mut x) = (CurrentGlue::new(), Exchange::new());
+        x.reconfigure = Some((nominal, 15.0, None));
+        x.link_request = Some(LINK_CURRENT);
+        let dt = 1.0 / PWM_HZ as f32;
+        let mut steps = Vec::new();
+        let mut end = None;
+        for _ in 0..8 * PWM_HZ {
+            glue.period(&mut hw, &mut x);
+            hw.inner_mut().step(dt);
+            x.take_feedback();
+            if let Some(step) = x.link_step {
+                if steps.last() != Some(&step) {
+                    steps.push(step);
+                }
+            }
+            if let Some(e) = x.link_end.take() {
+                end = Some(e);
+                break;
+            }
+        }
+        println!("steps {steps:?}, end {end:?}");
+        assert_eq!(
+            steps,
+            [
+                CalibrationStep::IndexSearch,
+                CalibrationStep::CurrentOffsets,
+                CalibrationStep::Resistance,
+                CalibrationStep::Encoder,
+                CalibrationStep::Inductance
+            ]
+        );
+        let Some(LinkEnd::Finished(Ok(r))) = end else {
+            panic!("no result: {end:?}");
+        };
+        assert!(!x.calibrating && !hw.is_enabled());
+        assert!(circular_error(r.encoder_offset, want) < 0.05, "{r:?}");
+        assert_eq!(r.encoder_direction, 1);
+        assert!((r.resistance - 0.5).abs() < 0.05, "{r:?}");
+        assert!((r.inductance - 0.3e-3).abs() < 0.06e-3, "{r:?}");
+        assert!(r.current_offsets.iter().all(|o| o.abs() < 0.02), "{r:?}");
+        // The next Configure carries it: with the calibrated offset (not the configured one) a
+        // positive q current turns the rotor forward.
+        let joint = JointSettings {
+            encoder_counts: 4000,
+            encoder_direction: r.encoder_direction,
+            calibration: Some(r),
+        };
+        x.reconfigure = Some((nominal, 15.0, Some(joint)));
+        glue.period(&mut hw, &mut x);
+        x.command = CurrentCommand {
+            iq_ref: 2.0,
+            power: PowerStage::Drive,
+        };
+        let start = hw.inner().sim().joint_angle();
+        for _ in 0..PWM_HZ / 2 {
+            glue.period(&mut hw, &mut x);
+            hw.inner_mut().step(dt);
+            x.take_feedback();
+        }
+        let moved = hw.inner().sim().joint_angle() - start;
+        println!("joint moved {moved} rad in 0.5 s at iq 2 A");
+        assert!(moved > 0.01, "{moved}");
+    }
+
     #[test]
     fn abort_reasons_in_priority_order() {
         use CalibrationReport::*;
@@ -878,7 +1292,7 @@ mod tests {
     #[test]
     fn servo_plan_hands_each_configuration_down_once() {
         let mut s = ServoGlue::new();
-        let cfg = Some((motor(), 10.0));
+        let cfg = Some((motor(), 10.0, None));
         let p = s.plan(0, None, 1000, Mode::Stopped, false, 24.0);
         assert_eq!(p.reconfigure, None);
         assert_eq!(p.divider, 20);
@@ -900,7 +1314,7 @@ mod tests {
         let mut s = ServoGlue::new();
         let p = s.plan(0, None, 1000, Mode::Stopped, true, 24.0);
         assert_eq!(p.calibration, CalibrationStart::NeedsConfigure);
-        let cfg = Some((motor(), 10.0));
+        let cfg = Some((motor(), 10.0, None));
         s.plan(1, cfg, 1000, Mode::Stopped, false, 24.0);
         let p = s.plan(1, cfg, 1000, Mode::Stopped, true, 24.0);
         let want = CalibrationSettings::for_motor(7, 0.5, 2.0, 24.0, PWM_HZ as f32);
@@ -924,13 +1338,20 @@ mod tests {
         x.ticks_in_period = 7;
         x.calibration_report = Some(CalibrationReport::AbortedGateFault);
         let plan = ServoPlan {
-            reconfigure: Some((motor(), 10.0)),
+            reconfigure: Some((motor(), 10.0, None)),
             divider: 40,
             calibration: CalibrationStart::Start(settings()),
+            link_start: Some(1.5),
+            link_abort: true,
         };
+        x.link_step = Some(CalibrationStep::Encoder);
+        x.link_end = Some(LinkEnd::Aborted);
         let back = x.hand_over(DRIVE, &plan);
+        assert_eq!((x.link_request, x.link_abort), (Some(1.5), true));
+        assert_eq!(back.link_step, Some(CalibrationStep::Encoder));
+        assert_eq!(back.link_end, Some(LinkEnd::Aborted));
         assert_eq!(x.command, DRIVE);
-        assert_eq!(x.reconfigure, Some((motor(), 10.0)));
+        assert_eq!(x.reconfigure, Some((motor(), 10.0, None)));
         assert_eq!(
             x.ticks_in_period, 0,
             "a new configuration restarts the servo period"
