@@ -31,8 +31,8 @@ use crate::heartbeat::ServoHeartbeat;
 use crate::over_current::BreakEvent;
 use firmware::board::{calibrated_motor, Corrected, Correction};
 use firmware::calibration::{self as link, Progress};
-use firmware::hardware::{Encoder, MotorHardware};
-use firmware::{CurrentCommand, CurrentFeedback, JointStage, PowerStage};
+use firmware::hardware::{Encoder, EncoderError, MotorHardware};
+use firmware::{CurrentCommand, CurrentFeedback, JointStage, MotorPosition, PowerStage};
 use protocol::{
     CalibrationFailure, CalibrationResult, CalibrationStep, FaultCode, JointSettings, Mode,
     MotorConfig,
@@ -403,9 +403,26 @@ impl CurrentGlue {
             motor.disable();
             self.calibration = None;
             x.calibration_report = Some(r);
-            x.calibrating = false;
-            self.apply_config(motor);
+            self.calibration_ended(motor, x);
         }
+        self.fold_calibration_period(rotor, bus_voltage, gate_fault, over_temperature);
+    }
+
+    /// A calibration ended (power off): the current loop's configuration applied again.
+    fn calibration_ended<M: BoardMotor>(&mut self, motor: &mut M, x: &mut Exchange) {
+        x.calibrating = false;
+        self.apply_config(motor);
+    }
+
+    /// Folds a period in which a calibration, not the current loop, drove the motor: the
+    /// tracked `rotor`, the `bus_voltage` (V) and the fault flags, no current-loop output.
+    fn fold_calibration_period(
+        &mut self,
+        rotor: Result<MotorPosition, EncoderError>,
+        bus_voltage: f32,
+        gate_fault: bool,
+        over_temperature: bool,
+    ) {
         self.stage.fold(CurrentFeedback {
             rotor,
             bus_voltage,
@@ -481,16 +498,11 @@ impl CurrentGlue {
             self.link = None;
             x.link_step = None;
             x.link_end = Some(end);
-            x.calibrating = false;
-            self.apply_config(motor);
+            self.calibration_ended(motor, x);
         }
-        self.stage.fold(CurrentFeedback {
-            rotor,
-            bus_voltage: motor.bus_voltage(),
-            gate_fault: motor.fault(),
-            over_temperature: motor.over_temperature(),
-            ..CurrentFeedback::EMPTY
-        });
+        let (bus_voltage, gate_fault) = (motor.bus_voltage(), motor.fault());
+        let over_temperature = motor.over_temperature();
+        self.fold_calibration_period(rotor, bus_voltage, gate_fault, over_temperature);
     }
 }
 
