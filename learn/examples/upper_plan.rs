@@ -5,17 +5,14 @@
 //!
 //! `cargo run --release -p hpm-learn --example upper_plan -- MODEL_DIR DATASET_DIR [NETWORK]`
 //! (NETWORK: `upper`, the default, or `learning_upper`). Prints, per demonstration of the
-//! model's target task and gripper event, the plan's joint-angle error (rad) per arm joint.
+//! model's target task and gripper event, the plan's joint-angle error (rad) per arm joint there,
+//! and the closest the plan passes that pose within `learn::gripper::EVENT_WINDOW_S` (largest
+//! error over the arm joints: what `upper_selection = "grasp_pose"` scores).
 
+use learn::gripper;
 use learn::model::{decimate, Expectation, Model};
 use learn::train::load_demonstrations;
 use std::path::Path;
-
-/// Gripper angle change over one model step that counts as the gripper moving, rad.
-const GRIPPER_MOVING_RAD: f32 = 0.01;
-/// A gripper event closer than this to the one before is the same one (the fingers bounce
-/// on the object), s.
-const SAME_EVENT_S: f64 = 0.5;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().collect();
@@ -26,8 +23,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let demos = load_demonstrations(Path::new(&args[2]), &[])?;
     let network = args.get(3).map_or("upper", String::as_str);
     let m = model.manifest();
-    let (norm, d, j) = (&m.normaliser, m.normaliser.dim(), m.joints);
-    let gripper = j - 1;
+    let (norm, d) = (&m.normaliser, m.normaliser.dim());
+    let g = (m.joint_names.iter())
+        .position(|n| n == gripper::GRIPPER_JOINT)
+        .ok_or(format!(
+            "the model has no joint named {}",
+            gripper::GRIPPER_JOINT
+        ))?;
+    let arm: Vec<usize> = (0..m.joints).filter(|&c| c != g).collect();
+    let period_s = m.decimation as f64 / m.servo_rate_hz;
+    let window = (gripper::EVENT_WINDOW_S / period_s).round() as usize;
     println!("joints: {}", m.joint_names.join(" "));
     for demo in demos.demos.iter().filter(|e| e.task == m.target_task) {
         let recorded = decimate(&demo.follower, d, m.decimation, 0);
@@ -39,27 +44,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             lstm.step(&z);
             norm.denormalise(lstm.input(), &mut plan[k * d..(k + 1) * d]);
         }
-        let at = |rows: &[f32], k: usize, c: usize| rows[k * d + c];
-        let period_s = m.decimation as f64 / m.servo_rate_hz;
-        let (mut moving, mut last) = (false, None::<usize>);
-        for k in 1..steps {
-            let step = at(&recorded, k, gripper) - at(&recorded, k - 1, gripper);
-            let now = step.abs() > GRIPPER_MOVING_RAD;
-            let new = last.is_none_or(|l| (k - l) as f64 * period_s >= SAME_EVENT_S);
-            if now && !moving && new {
-                last = Some(k);
-                let errors: Vec<String> = (0..gripper)
-                    .map(|c| format!("{:+.3}", at(&plan, k, c) - at(&recorded, k, c)))
-                    .collect();
-                println!(
-                    "episode {:>3} t {:>5.2} s gripper {}: plan − demonstration {}",
-                    demo.episode,
-                    k as f64 * period_s,
-                    if step < 0.0 { "closes" } else { "opens " },
-                    errors.join(" ")
-                );
-            }
-            moving = now;
+        let angle: Vec<f32> = recorded.chunks(d).map(|r| r[g]).collect();
+        for e in gripper::events(&angle, period_s) {
+            let errors: Vec<String> = (arm.iter())
+                .map(|&c| format!("{:+.3}", plan[e.step * d + c] - recorded[e.step * d + c]))
+                .collect();
+            let near = gripper::pose_error_near(&plan, &recorded, d, &arm, e.step, window);
+            println!(
+                "episode {:>3} t {:>5.2} s gripper {}: plan − demonstration {} (closest within {} s: {:.3})",
+                demo.episode,
+                e.step as f64 * period_s,
+                if e.closes { "closes" } else { "opens " },
+                errors.join(" "),
+                gripper::EVENT_WINDOW_S,
+                near
+            );
         }
     }
     Ok(())

@@ -2,6 +2,7 @@
 //! allocation-free planners that run them in the control loop.
 //!
 //! - [`kernels`]: f32 inference kernels (dense, MLP, stacked LSTM) on exported weights.
+//! - [`gripper`]: gripper events of an episode and the plan's arm-pose error at them.
 //! - [`lower_target`]: what the lower MLPs predict (the leader, or its lead over a base).
 //! - [`planner`]: the four planners (baseline, learning-, sampling-, playback-based) behind the
 //!   [`Planner`](planner::Planner) trait.
@@ -16,6 +17,7 @@
 
 pub mod bench;
 pub mod error;
+pub mod gripper;
 pub mod kernels;
 pub mod lower_target;
 pub mod model;

@@ -83,6 +83,15 @@ impl Normaliser {
             *o = v * s + m;
         }
     }
+
+    /// Denormalises every row of `rows` in place.
+    pub fn denormalise_rows(&self, rows: &mut [f32]) {
+        for row in rows.chunks_exact_mut(self.dim()) {
+            for ((v, m), s) in row.iter_mut().zip(&self.mean).zip(&self.std) {
+                *v = *v * s + m;
+            }
+        }
+    }
 }
 
 #[cfg(test)]

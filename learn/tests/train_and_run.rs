@@ -37,7 +37,24 @@ fn train_save_load_and_run_every_planner() {
     assert_eq!(report.decimation, 40, "1 kHz servo, 40 ms model period");
     // Two episodes of one task: the second is held out, primitives come from the first.
     assert_eq!(report.primitives, 4);
-    assert_eq!(report.networks.len(), 1 + 1 + 4 + 1 + 1);
+    // Upper LSTM (three runs in the quick preset), baseline, primitives, L-to-F, learning-based.
+    assert_eq!(report.networks.len(), 3 + 1 + 4 + 1 + 1);
+    assert_eq!(report.upper_scores.len(), 3);
+    let best = report
+        .upper_scores
+        .iter()
+        .copied()
+        .fold(f64::INFINITY, f64::min);
+    assert!(best.is_finite(), "scores {:?}", report.upper_scores);
+    assert_eq!(
+        report.upper_scores[report.upper_kept_run], best,
+        "the best-scored run is kept: {:?}",
+        report.upper_scores
+    );
+    assert!(report
+        .networks
+        .iter()
+        .any(|n| n.name == "upper (restart 3)"));
     for n in &report.networks {
         assert!(n.final_train.is_finite(), "{}: {}", n.name, n.final_train);
     }

@@ -42,9 +42,12 @@ pub mod names {
     /// the `replay` planner sends (a tensor, not a network).
     pub const PLAYBACK_LEADER: &str = "playback.leader";
 
+    /// What every primitive's lower-MLP name starts with.
+    pub const PRIMITIVE_PREFIX: &str = "primitive.";
+
     /// Name of primitive `p`'s lower MLP.
     pub fn primitive(p: usize) -> String {
-        format!("primitive.{p}")
+        format!("{PRIMITIVE_PREFIX}{p}")
     }
 }
 

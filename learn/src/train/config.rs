@@ -31,6 +31,12 @@ pub enum UpperSelection {
     /// loop: from the episode's first state on the LSTM's own predictions, reading the
     /// recorded state only at the run anchors ([`TrainConfig::run_anchor_steps`]).
     AsRun,
+    /// Lowest arm-pose error of that as-run plan where the held-out episodes' gripper starts
+    /// to close or open (see [`crate::gripper`] and
+    /// [`super::held_out::grasp_pose_error`]): the moments a plan a few centimetres off misses
+    /// the object. Falls back to [`UpperSelection::AsRun`] when the robot has no joint named
+    /// [`crate::gripper::GRIPPER_JOINT`] or no held-out episode has a gripper event.
+    GraspPose,
 }
 
 /// Everything `train` needs to know besides the data.
@@ -73,6 +79,9 @@ pub struct TrainConfig {
     /// How the kept epoch of each upper LSTM is chosen (by [`UpperSelection::AsRun`],
     /// training also goes on while the validation loss still falls).
     pub upper_selection: UpperSelection,
+    /// Upper-LSTM training runs, each from its own initial weights: the model keeps the run
+    /// whose kept epoch scored best (by [`UpperSelection`]); 1: one run.
+    pub upper_restarts: usize,
     /// Every network is scored, kept and exported with its weights averaged (exponential
     /// moving average) over about this many of its last training batches; 0: the raw weights
     /// of the epoch's last batch.
@@ -111,6 +120,15 @@ pub struct TrainConfig {
     pub max_epochs_unvalidated: usize,
     /// Stop after this many epochs without a better validation loss.
     pub patience: usize,
+    /// A network whose kept epoch is chosen by a selection score (the upper LSTMs, see
+    /// [`UpperSelection`]) goes back to its best weights after this many epochs without a
+    /// better score and trains on from there with the learning rate × `refine_factor` (Adam
+    /// restarted), at most `refinements` times; 0: never.
+    pub refine_patience: usize,
+    /// Learning-rate factor of each refinement (in (0, 1]).
+    pub refine_factor: f64,
+    /// Refinements at most (see `refine_patience`).
+    pub refinements: usize,
     /// Validation batches per evaluation (a fixed seeded subset).
     pub validation_batches: usize,
     /// Also train the learning-based model (upper LSTM with proportion head).
@@ -202,13 +220,25 @@ impl TrainConfig {
             // `patience` epochs: an early epoch can score well by luck, and stopping on the
             // score alone ended training seed 5 at epoch 15 with epoch 2 kept (as-run θ 1.51,
             // worse than standing still: 0/0/0); run on, it kept epoch 47 (0.097): 10/10/0.
-            upper_selection: UpperSelection::AsRun,
+            //
+            // Scored at the gripper events instead (`grasp_pose`: the worst, over a held-out
+            // episode's grasps and releases, of how close its plan passes the demonstrated arm
+            // pose within 0.5 s, rad), trained models rank by outcome where the as-run MSE
+            // does not. Two-object models on the tuning dataset (trials 5000–5009, baseline /
+            // sampling of 10; the score over all eight demonstrations): 0.074 and 0.076 rad:
+            // 8/8 and 10/10; 0.096: 6/4; 0.123–0.133: 0/1, 0/0, 5/6; 0.21–0.26: 0/0 and 0/0.
+            // The mean as-run MSE of the same models (0.08–0.24) does not order them. Within
+            // one training it keeps about as good an epoch as the as-run MSE (seed 4: 6/4
+            // against 5/6; seed 5: 8/8 against 10/10); what it adds is a score that compares
+            // training runs (`upper_restarts`).
+            upper_selection: UpperSelection::GraspPose,
             // Averaged over the last 50 batches, the upper LSTM's as-run score stops swinging
             // but its best is worse than the raw weights' best, and the plan no longer reaches
             // the second object: two-object baseline/sampling 0/0 and 0/1 (training seeds 4,
             // 5; raw weights 5/6 and 10/10). The learning-based model gained on seed 4 (7 and
             // 9 of 10 against 0) but not on 5 (0). Same dataset and trials as above.
             weight_average_batches: 0,
+            upper_restarts: 1,
             validation_fraction: 0.2,
             primitives_per_demo: 10,
             segment_jitter: 0.1,
@@ -233,6 +263,9 @@ impl TrainConfig {
             max_epochs: 200,
             max_epochs_unvalidated: 40,
             patience: 15,
+            refine_patience: 0,
+            refine_factor: 0.1,
+            refinements: 0,
             validation_batches: 20,
             train_learning_based: true,
             outcomes: Vec::new(),
@@ -279,6 +312,12 @@ impl TrainConfig {
             // validated on their segments' tails (median 13.5 of 50 in the session-5 demo).
             max_epochs_unvalidated: 12,
             patience: 12,
+            // The upper LSTM's plan at a grasp differs by training seed by more than a grasp
+            // tolerates: the demo's two-object models of training seeds 1, 2, 3 planned the
+            // first grasp 0.09, 0.05 and 0.004 rad off on joint 1 and placed both objects in
+            // 2, 20 and 20 of 20 baseline trials. Three runs, the best-scored kept: about
+            // 5 min more per task on two cores (the quick upper LSTM trains in ~2.5 min).
+            upper_restarts: 3,
             validation_batches: 4,
             ..Self::paper()
         }
@@ -353,6 +392,13 @@ impl TrainConfig {
                 field: "learning_rate",
                 value: self.learning_rate.to_string(),
                 reason: "must be finite and > 0",
+            });
+        }
+        if !(self.refine_factor > 0.0 && self.refine_factor <= 1.0) {
+            return Err(Config {
+                field: "refine_factor",
+                value: self.refine_factor.to_string(),
+                reason: "must be in (0, 1]",
             });
         }
         if !(0.0..=0.9).contains(&self.validation_fraction) {

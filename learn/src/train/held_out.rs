@@ -9,6 +9,7 @@
 
 use super::nets::{cube, matrix, to_vec, LstmNet, MlpNet};
 use crate::error::LearnError;
+use crate::gripper;
 use crate::kernels::Activation;
 use crate::prepare::{Prepared, SampleAt};
 use burn::tensor::Device;
@@ -198,6 +199,42 @@ pub fn lstm_error(
     Ok(acc.finish(name))
 }
 
+/// Runs an upper LSTM over the windows `samples` fed its own predictions, as in closed loop
+/// (re-anchored to the recording every `every` model steps, pulled the fraction `pull` of the
+/// way to it at every other step), and hands `visit` each window's recorded inputs, the inputs
+/// the LSTM saw (both `[S, D]` rows, normalised) and its steps inside the episode.
+fn rollouts(
+    data: &Prepared,
+    net: &LstmNet,
+    every: usize,
+    pull: f32,
+    samples: &[SampleAt],
+    device: &Device,
+    mut visit: impl FnMut(&[f32], &[f32], usize),
+) -> Result<(), LearnError> {
+    let (d, s) = (data.dim, data.sequence_length);
+    for chunk in samples.chunks(16) {
+        let (mut x, mut yf, mut yl) = (Vec::new(), Vec::new(), Vec::new());
+        data.window_batch(chunk, &mut x, &mut yf, &mut yl);
+        let (_, seen) = net.rollout(
+            cube(x.clone(), chunk.len(), s, d, device),
+            every.max(1),
+            pull,
+            data.residual,
+        );
+        let seen = to_vec(seen)?;
+        for (b, &(p, t0)) in chunk.iter().enumerate() {
+            let rows = b * s * d..(b + 1) * s * d;
+            visit(
+                &x[rows.clone()],
+                &seen[rows],
+                s.min(valid_steps(data, p, t0)),
+            );
+        }
+    }
+    Ok(())
+}
+
 /// Held-out drift of an upper LSTM fed its own predictions, as in closed loop: re-anchored
 /// to the recording every `every` model steps (pulled the fraction `pull` of the way to it at
 /// every other step), the states it rolls to are scored against the recorded ones, beside
@@ -212,33 +249,58 @@ pub fn lstm_rollout_error(
     samples: &[SampleAt],
     device: &Device,
 ) -> Result<Option<HeldOutError>, LearnError> {
-    let (d, s) = (data.dim, data.sequence_length);
+    let d = data.dim;
     let every = every.max(1);
     let mut acc = Acc::new(d);
-    for chunk in samples.chunks(16) {
-        let (mut x, mut yf, mut yl) = (Vec::new(), Vec::new(), Vec::new());
-        data.window_batch(chunk, &mut x, &mut yf, &mut yl);
-        let (_, seen) = net.rollout(
-            cube(x.clone(), chunk.len(), s, d, device),
-            every,
-            pull,
-            data.residual,
-        );
-        let seen = to_vec(seen)?;
-        for (b, &(p, t0)) in chunk.iter().enumerate() {
-            let valid = valid_steps(data, p, t0);
-            for k in 0..s.min(valid) {
-                let row = b * s + k;
-                let anchor = b * s + k - k % every;
-                acc.add(
-                    &seen[row * d..(row + 1) * d],
-                    &x[row * d..(row + 1) * d],
-                    &x[anchor * d..(anchor + 1) * d],
-                );
-            }
+    rollouts(data, net, every, pull, samples, device, |x, seen, valid| {
+        for k in 0..valid {
+            let anchor = k - k % every;
+            acc.add(
+                &seen[k * d..(k + 1) * d],
+                &x[k * d..(k + 1) * d],
+                &x[anchor * d..(anchor + 1) * d],
+            );
         }
-    }
+    })?;
     Ok(acc.finish(name))
+}
+
+/// How far an upper LSTM's plan, run as in closed loop (as [`lstm_rollout_error`]), is from
+/// the demonstrated arm pose where the gripper acts: per held-out window, the worst over its
+/// gripper events of [`gripper::pose_error_near`] (rad, largest over the joints other than
+/// joint `gripper`), averaged over the windows. `period_s` is the model period. `None` when no
+/// window has a gripper event.
+#[allow(clippy::too_many_arguments)]
+pub fn grasp_pose_error(
+    data: &Prepared,
+    net: &LstmNet,
+    every: usize,
+    pull: f32,
+    gripper_joint: usize,
+    period_s: f64,
+    samples: &[SampleAt],
+    device: &Device,
+) -> Result<Option<f64>, LearnError> {
+    let d = data.dim;
+    let joints = d / 3;
+    let arm: Vec<usize> = (0..joints).filter(|&c| c != gripper_joint).collect();
+    let window = (gripper::EVENT_WINDOW_S / period_s).round() as usize;
+    let (mut sum, mut windows) = (0.0, 0);
+    rollouts(data, net, every, pull, samples, device, |x, seen, valid| {
+        let (mut recorded, mut plan) = (x[..valid * d].to_vec(), seen[..valid * d].to_vec());
+        data.norm.denormalise_rows(&mut recorded);
+        data.norm.denormalise_rows(&mut plan);
+        let angle: Vec<f32> = recorded.chunks(d).map(|r| r[gripper_joint]).collect();
+        let worst = gripper::events(&angle, period_s)
+            .iter()
+            .map(|e| gripper::pose_error_near(&plan, &recorded, d, &arm, e.step, window))
+            .fold(None, |w: Option<f32>, e| Some(w.map_or(e, |w| w.max(e))));
+        if let Some(w) = worst {
+            sum += f64::from(w);
+            windows += 1;
+        }
+    })?;
+    Ok((windows > 0).then(|| sum / windows as f64))
 }
 
 impl HeldOutError {
@@ -292,4 +354,101 @@ pub fn table(rows: &[HeldOutError]) -> String {
         ));
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lower_target::LowerTarget;
+    use crate::prepare::{prepare, Demo, Demonstrations, PrepareConfig};
+    use crate::roles::Roles;
+    use crate::train::nets::Init;
+    use burn::module::Param;
+    use burn::tensor::Tensor;
+
+    /// Servo ticks per second and per model step of the test episodes.
+    const RATE_HZ: f64 = 100.0;
+    const DECIMATION: usize = 4;
+
+    /// An arm joint moving 0 → 0.3 rad over the first second, a gripper (joint 1) closing
+    /// from 1.0 to 0.5 rad over 0.2 s from 2 s on; 4 s at `RATE_HZ`, ω and τ zero.
+    fn episode(e: usize) -> Demo {
+        let follower: Vec<f32> = (0..400)
+            .flat_map(|t| {
+                let s = t as f32 / RATE_HZ as f32;
+                let arm = 0.3 * s.min(1.0);
+                let grip = 1.0 - 2.5 * (s - 2.0).clamp(0.0, 0.2);
+                [arm, grip, 0.0, 0.0, 0.0, 0.0]
+            })
+            .collect();
+        Demo {
+            episode: e,
+            task: "pick".into(),
+            leader: follower.clone(),
+            follower,
+        }
+    }
+
+    #[test]
+    fn a_plan_that_stands_still_misses_the_grasp_pose_by_as_far_as_the_arm_moved() {
+        let data = Demonstrations {
+            robot: "test-arm".into(),
+            joint_names: vec!["joint1".into(), "gripper".into()],
+            servo_rate_hz: RATE_HZ,
+            dataset_hash: "h".into(),
+            demos: (0..5).map(episode).collect(),
+        };
+        let cfg = PrepareConfig {
+            decimation: DECIMATION,
+            horizon: 1,
+            sequence_length: 0,
+            residual: true,
+            residual_l_to_f: true,
+            lower_target: LowerTarget::Leader,
+            std_floor: 0.05,
+            validation_fraction: 0.2,
+            primitives_per_demo: 2,
+            segment_jitter: 0.1,
+            segment_overlap: 0.25,
+            limit_margin: 0.1,
+            seed: 1,
+        };
+        let prepared = prepare(&data, &Roles::every(5), &cfg).expect("valid data");
+        assert!(!prepared.windows.1.is_empty(), "an episode is held out");
+        let device = Device::flex();
+        let mut net = LstmNet::new(6, 8, 1, 6, &mut Init::new(2), &device);
+        // A zero head predicts no change: the plan holds the first state (arm at 0 rad).
+        net.head.weight = Param::from_tensor(Tensor::zeros([8, 6], &device));
+        net.head.bias = Some(Param::from_tensor(Tensor::zeros([6], &device)));
+        let period_s = DECIMATION as f64 / RATE_HZ;
+        let e = grasp_pose_error(
+            &prepared,
+            &net,
+            1000,
+            0.0,
+            1,
+            period_s,
+            &prepared.windows.1,
+            &device,
+        )
+        .expect("runs")
+        .expect("the gripper closes in every held-out window");
+        // At the grasp (2 s) the arm is at 0.3 rad, and the plan holds the arm where its
+        // window started (tick t0 of the decimation phase, 0.003 rad per tick); the gripper's
+        // own 0.5 rad is not counted.
+        let w = &prepared.windows.1;
+        let expected = w
+            .iter()
+            .map(|&(_, t0)| 0.3 - 0.003 * t0 as f64)
+            .sum::<f64>()
+            / w.len() as f64;
+        assert!(
+            (e - expected).abs() < 1e-4,
+            "grasp-pose error {e}, expected {expected}"
+        );
+        assert!(
+            expected < 0.3 && expected > 0.29,
+            "every phase is held out: {w:?}"
+        );
+    }
 }

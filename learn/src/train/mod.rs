@@ -61,6 +61,8 @@ pub struct NetworkSummary {
     pub best_validation: f64,
     /// Training loss of the last epoch.
     pub final_train: f64,
+    /// Wall time spent training it, s.
+    pub seconds: f64,
 }
 
 /// What `train` produced.
@@ -88,6 +90,11 @@ pub struct TrainReport {
     pub loss_plot: Option<PathBuf>,
     /// Non-fatal problems (e.g. the plot could not be drawn).
     pub warnings: Vec<String>,
+    /// Per training run of the upper LSTM (the first, then each restart,
+    /// `TrainConfig::upper_restarts`), the score that chose its kept epoch.
+    pub upper_scores: Vec<f64>,
+    /// Which of those runs (0-based) the model keeps: the lowest score.
+    pub upper_kept_run: usize,
     /// Wall time, seconds.
     pub seconds: f64,
 }
@@ -267,6 +274,18 @@ impl Ctx<'_> {
         let (b, d) = (at.len(), p.dim);
         let x = matrix(noisy(x, self.cfg.input_noise, rng, 2 * d, d), b, 2 * d, dev);
         mse(m.forward(x, self.cfg.activation), matrix(y, b, d, dev))
+    }
+
+    /// The score that chose the last trained network's kept epoch (its selection score, or
+    /// without one its validation loss).
+    fn kept_score(&self) -> f64 {
+        self.curves.last().map_or(f64::NAN, |c| {
+            c.selection
+                .get(c.best_epoch)
+                .or(c.validation.get(c.best_epoch))
+                .copied()
+                .unwrap_or(f64::NAN)
+        })
     }
 
     fn run<M: Module>(
@@ -452,14 +471,17 @@ pub fn train_demonstrations(
     let seed = |k: u64| config.seed.wrapping_mul(1_000_003).wrapping_add(k);
     let free_run_steps = (FREE_RUN_S / config.model_period_s).round().max(1.0) as usize;
 
-    let upper = LstmNet::new(
-        d,
-        config.upper.hidden,
-        config.upper.layers,
-        n * d,
-        &mut init,
-        &device,
-    );
+    let upper_net = |init: &mut Init| {
+        LstmNet::new(
+            d,
+            config.upper.hidden,
+            config.upper.layers,
+            n * d,
+            init,
+            &device,
+        )
+    };
+    let upper = upper_net(&mut init);
     let plain = device.clone().inner();
     let step = prepared.windows.1.len().div_ceil(SELECTION_WINDOWS).max(1);
     let selection_windows: Vec<SampleAt> =
@@ -469,11 +491,34 @@ pub fn train_demonstrations(
         let e = as_run_error(&prepared, config, m, "", &selection_windows, &plain)?;
         Ok(e.map_or(f64::NAN, |e| e.by_kind()[0].0))
     };
+    let gripper_joint = data
+        .joint_names
+        .iter()
+        .position(|n| n == crate::gripper::GRIPPER_JOINT);
+    // The grasp-pose selection score (rad), or the as-run one where there is no gripper event.
+    let grasp_pose = |m: &LstmNet| {
+        let e = match gripper_joint {
+            Some(g) => held_out::grasp_pose_error(
+                &prepared,
+                m,
+                config.run_anchor(),
+                config.rollout_pull,
+                g,
+                decimation as f64 / data.servo_rate_hz,
+                &selection_windows,
+                &plain,
+            )?,
+            None => None,
+        };
+        e.map_or_else(|| as_run(m), Ok)
+    };
     let upper_select: Option<Selection<'_, LstmNet>> = match config.upper_selection {
         UpperSelection::ValidationLoss => None,
         UpperSelection::AsRun => Some(&as_run),
+        UpperSelection::GraspPose => Some(&grasp_pose),
     };
-    let upper = ctx.run(
+    // The first run starts from the shared initialiser's stream, every restart from its own.
+    let mut upper = ctx.run(
         upper,
         names::UPPER,
         seed(1),
@@ -481,6 +526,27 @@ pub fn train_demonstrations(
         upper_select,
         Ctx::lstm_loss,
     )?;
+    let (mut upper_scores, mut kept_restart) = (vec![ctx.kept_score()], 0);
+    for r in 1..config.upper_restarts.max(1) {
+        let restart_seed = seed(1_000 + r as u64);
+        let net = upper_net(&mut Init::new(restart_seed));
+        let name = format!("{} (restart {})", names::UPPER, r + 1);
+        let m = ctx.run(
+            net,
+            &name,
+            restart_seed,
+            &prepared.windows,
+            upper_select,
+            Ctx::lstm_loss,
+        )?;
+        let score = ctx.kept_score();
+        // `total_cmp`: a NaN score (no held-out data) never beats a number.
+        if score.total_cmp(&upper_scores[kept_restart]).is_lt() {
+            upper = m;
+            kept_restart = r;
+        }
+        upper_scores.push(score);
+    }
     networks.push(upper.valid().export(names::UPPER, &mut store)?);
     let mut held_out = Vec::new();
     held_out.extend(held_out::lstm_error(
@@ -716,10 +782,10 @@ pub fn train_demonstrations(
     let mut shown: Vec<Curve> = ctx
         .curves
         .iter()
-        .filter(|c| !c.name.starts_with("primitive."))
+        .filter(|c| !c.name.starts_with(names::PRIMITIVE_PREFIX))
         .cloned()
         .collect();
-    if let Some(mean) = mean_curve(&ctx.curves, "primitive.") {
+    if let Some(mean) = mean_curve(&ctx.curves, names::PRIMITIVE_PREFIX) {
         shown.push(mean);
     }
     let loss_plot = match plot::loss_curves(&plot_path, &shown) {
@@ -738,6 +804,7 @@ pub fn train_demonstrations(
             best_epoch: c.best_epoch + 1,
             best_validation: c.validation.get(c.best_epoch).copied().unwrap_or(f64::NAN),
             final_train: c.train.last().copied().unwrap_or(f64::NAN),
+            seconds: c.seconds,
         })
         .collect();
     let report = TrainReport {
@@ -751,6 +818,8 @@ pub fn train_demonstrations(
         primitive_held_out,
         loss_plot,
         warnings,
+        upper_scores,
+        upper_kept_run: kept_restart,
         seconds: started.elapsed().as_secs_f64(),
     };
     let rpath = model_dir.join(REPORT_FILE);
@@ -798,7 +867,7 @@ fn demonstrated_speed(data: &Demonstrations) -> Vec<f32> {
 }
 
 /// Epoch-wise mean of the curves whose name starts with `prefix` (shorter curves stop counting
-/// after their last epoch).
+/// after their last epoch); its `seconds` are their sum.
 fn mean_curve(curves: &[Curve], prefix: &str) -> Option<Curve> {
     let sel: Vec<&Curve> = curves
         .iter()
@@ -823,6 +892,8 @@ fn mean_curve(curves: &[Curve], prefix: &str) -> Option<Curve> {
         validation,
         selection: Vec::new(),
         best_epoch,
+        seconds: sel.iter().map(|c| c.seconds).sum(),
+        refined_at: Vec::new(),
     })
 }
 

@@ -96,6 +96,19 @@ pub(crate) async fn train(
             .map(|p| format!("; loss curves {}", p.display()))
             .unwrap_or_default()
     );
+    println!("training time: {}", time_by_network(&report.networks));
+    if report.upper_scores.len() > 1 {
+        let scores: Vec<String> = report
+            .upper_scores
+            .iter()
+            .map(|s| format!("{s:.4}"))
+            .collect();
+        println!(
+            "upper LSTM runs scored {} (lower is better): kept run {}",
+            scores.join(", "),
+            report.upper_kept_run + 1
+        );
+    }
     print!("{}", learn::train::held_out::table(&report.held_out));
     for r in report.held_out.iter().filter(|r| !r.beats_persistence()) {
         warn!(
@@ -112,4 +125,23 @@ pub(crate) async fn train(
         warn!("{w}");
     }
     Ok(report)
+}
+
+/// Seconds each network took to train, the primitives summed: `upper 120 s, primitives (50)
+/// 300 s, …`.
+fn time_by_network(networks: &[learn::train::NetworkSummary]) -> String {
+    let prims: Vec<&learn::train::NetworkSummary> = networks
+        .iter()
+        .filter(|n| n.name.starts_with(learn::model::names::PRIMITIVE_PREFIX))
+        .collect();
+    let mut parts: Vec<String> = networks
+        .iter()
+        .filter(|n| !n.name.starts_with(learn::model::names::PRIMITIVE_PREFIX))
+        .map(|n| format!("{} {:.0} s", n.name, n.seconds))
+        .collect();
+    if !prims.is_empty() {
+        let total: f64 = prims.iter().map(|n| n.seconds).sum();
+        parts.push(format!("primitives ({}) {total:.0} s", prims.len()));
+    }
+    parts.join(", ")
 }
