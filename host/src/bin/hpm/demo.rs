@@ -498,8 +498,10 @@ fn report_markdown(
          1 s)` feeds the upper LSTM its own predictions for a second at a time, beside \
          standing still for that second; the rows `(as run)` run an upper LSTM the way it runs \
          in closed loop (from each episode's first state on its own predictions, reading the \
-         follower only at the run anchors) beside standing still at the first state. With \
-         `upper_selection = \"as_run\"` that error also chose the kept training epoch.\n"
+         follower only at the run anchors) beside standing still at the first state. The kept \
+         epoch of an upper LSTM is chosen by its plan's arm-pose error at the held-out \
+         episodes' gripper events (`upper_selection = \"grasp_pose\"`; `hpm train` prints \
+         it per run), or with `\"as_run\"` by that row's error.\n"
     );
     for (task, rows) in held_out {
         let _ = writeln!(
