@@ -2,23 +2,9 @@
 //! starts an in-process rig (full electrical boards, real time, arms free) and talks to one
 //! board over its link, as it would to a real board.
 
-use std::process::{Command, Output};
+mod common;
 
-fn hpm(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_hpm"))
-        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
-        .args(args)
-        .output()
-        .expect("run hpm")
-}
-
-fn text(out: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    )
-}
+use common::cli::{hpm, text};
 
 #[test]
 fn config_get_and_set_on_the_rig() {

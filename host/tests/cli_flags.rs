@@ -6,15 +6,9 @@
 //! `[link] baud`; `--help` lists the planners and presets; without `--rig` (or ports) no
 //! command silently runs on the emulated rig.
 
-use std::process::{Command, Output};
+mod common;
 
-fn hpm(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_hpm"))
-        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
-        .args(args)
-        .output()
-        .expect("run hpm")
-}
+use common::cli::hpm;
 
 #[test]
 fn bad_numbers_and_names_are_refused_naming_the_flag() {

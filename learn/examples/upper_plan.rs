@@ -24,12 +24,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let network = args.get(3).map_or("upper", String::as_str);
     let m = model.manifest();
     let (norm, d) = (&m.normaliser, m.normaliser.dim());
-    let g = (m.joint_names.iter())
-        .position(|n| n == gripper::GRIPPER_JOINT)
-        .ok_or(format!(
-            "the model has no joint named {}",
-            gripper::GRIPPER_JOINT
-        ))?;
+    let g = gripper::joint_index(&m.joint_names).ok_or(format!(
+        "the model has no joint named {}",
+        gripper::GRIPPER_JOINT
+    ))?;
     let arm: Vec<usize> = (0..m.joints).filter(|&c| c != g).collect();
     let period_s = m.decimation as f64 / m.servo_rate_hz;
     let window = (gripper::EVENT_WINDOW_S / period_s).round() as usize;

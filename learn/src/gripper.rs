@@ -13,6 +13,11 @@ pub const SAME_EVENT_S: f64 = 0.5;
 /// demonstrations themselves start the same motion 0.3–0.7 s apart.
 pub const EVENT_WINDOW_S: f64 = 0.5;
 
+/// Index of the gripper in a robot's joint names ([`GRIPPER_JOINT`]), if it has one.
+pub fn joint_index(joint_names: &[String]) -> Option<usize> {
+    joint_names.iter().position(|n| n == GRIPPER_JOINT)
+}
+
 /// One gripper event.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct GripperEvent {

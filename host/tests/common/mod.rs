@@ -1,6 +1,7 @@
 //! Helpers shared by the host's integration tests (each test file takes what it needs).
 #![allow(dead_code)]
 
+pub mod cli;
 pub mod engaged;
 pub mod hil_mock;
 pub mod lerobot;

@@ -120,15 +120,6 @@ pub struct TrainConfig {
     pub max_epochs_unvalidated: usize,
     /// Stop after this many epochs without a better validation loss.
     pub patience: usize,
-    /// A network whose kept epoch is chosen by a selection score (the upper LSTMs, see
-    /// [`UpperSelection`]) goes back to its best weights after this many epochs without a
-    /// better score and trains on from there with the learning rate × `refine_factor` (Adam
-    /// restarted), at most `refinements` times; 0: never.
-    pub refine_patience: usize,
-    /// Learning-rate factor of each refinement (in (0, 1]).
-    pub refine_factor: f64,
-    /// Refinements at most (see `refine_patience`).
-    pub refinements: usize,
     /// Validation batches per evaluation (a fixed seeded subset).
     pub validation_batches: usize,
     /// Also train the learning-based model (upper LSTM with proportion head).
@@ -263,9 +254,6 @@ impl TrainConfig {
             max_epochs: 200,
             max_epochs_unvalidated: 40,
             patience: 15,
-            refine_patience: 0,
-            refine_factor: 0.1,
-            refinements: 0,
             validation_batches: 20,
             train_learning_based: true,
             outcomes: Vec::new(),
@@ -392,13 +380,6 @@ impl TrainConfig {
                 field: "learning_rate",
                 value: self.learning_rate.to_string(),
                 reason: "must be finite and > 0",
-            });
-        }
-        if !(self.refine_factor > 0.0 && self.refine_factor <= 1.0) {
-            return Err(Config {
-                field: "refine_factor",
-                value: self.refine_factor.to_string(),
-                reason: "must be in (0, 1]",
             });
         }
         if !(0.0..=0.9).contains(&self.validation_fraction) {

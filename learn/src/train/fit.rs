@@ -30,9 +30,6 @@ pub struct Curve {
     pub best_epoch: usize,
     /// Wall time spent training it, selection scores included, s.
     pub seconds: f64,
-    /// Epochs (0-based) after which training went back to the best weights with a smaller
-    /// learning rate (see `TrainConfig::refine_patience`).
-    pub refined_at: Vec<usize>,
 }
 
 /// Score of a network's weights after an epoch (lower is better), computed on the held-out
@@ -90,15 +87,12 @@ where
         selection: Vec::new(),
         best_epoch: 0,
         seconds: 0.0,
-        refined_at: Vec::new(),
     };
     let started = std::time::Instant::now();
     let mut average = WeightAverage::new(cfg.weight_average_batches);
     let mut best = (f64::INFINITY, model.clone());
     let mut cursor = order.len();
     let mut since_best = 0;
-    // Epochs since the score last improved, and what refinement (`cfg.refine_patience`) is at.
-    let (mut since_score, mut refined, mut learning_rate) = (0, 0, cfg.learning_rate);
     // Lowest validation loss so far: with a selection score, training also goes on while this
     // still falls (the score is noisy; an early lucky epoch must not end training).
     let mut best_loss = f64::INFINITY;
@@ -132,7 +126,7 @@ where
             }
             sum += value;
             let grads = GradientsParams::from_grads(l.backward(), &model);
-            model = optim.step(learning_rate, model, grads);
+            model = optim.step(cfg.learning_rate, model, grads);
             average.update(&model);
             bar.inc(1);
         }
@@ -172,24 +166,6 @@ where
         if score < best.0 {
             best = (score, kept);
             curve.best_epoch = epoch;
-            since_best = 0;
-            since_score = 0;
-            continue;
-        }
-        since_score += 1;
-        let refine = selected.is_some()
-            && cfg.refine_patience > 0
-            && refined < cfg.refinements
-            && since_score >= cfg.refine_patience;
-        if refine {
-            // Back to the best weights, a smaller step, a fresh Adam.
-            model = best.1.clone();
-            average = WeightAverage::new(cfg.weight_average_batches);
-            optim = AdamConfig::new().init();
-            learning_rate *= cfg.refine_factor;
-            refined += 1;
-            curve.refined_at.push(epoch);
-            since_score = 0;
             since_best = 0;
         } else if loss_fell {
             since_best = 0;

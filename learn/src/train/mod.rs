@@ -491,10 +491,7 @@ pub fn train_demonstrations(
         let e = as_run_error(&prepared, config, m, "", &selection_windows, &plain)?;
         Ok(e.map_or(f64::NAN, |e| e.by_kind()[0].0))
     };
-    let gripper_joint = data
-        .joint_names
-        .iter()
-        .position(|n| n == crate::gripper::GRIPPER_JOINT);
+    let gripper_joint = crate::gripper::joint_index(&data.joint_names);
     // The grasp-pose selection score (rad), or the as-run one where there is no gripper event.
     let grasp_pose = |m: &LstmNet| {
         let e = match gripper_joint {
@@ -893,7 +890,6 @@ fn mean_curve(curves: &[Curve], prefix: &str) -> Option<Curve> {
         selection: Vec::new(),
         best_epoch,
         seconds: sel.iter().map(|c| c.seconds).sum(),
-        refined_at: Vec::new(),
     })
 }
 
