@@ -7,7 +7,7 @@ use super::config::TrainConfig;
 use crate::error::LearnError;
 use crate::prepare::SampleAt;
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams};
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor};
 use indicatif::ProgressBar;
 use rand_core::{Rng, SeedableRng};
@@ -48,38 +48,106 @@ pub fn shuffle<T>(v: &mut [T], rng: &mut impl Rng) {
     }
 }
 
-/// Trains `model` with `loss(model, batch, device, noise)`; `noise` is `Some` in training
-/// mode. Returns the model with the best validation loss, or with the best `select` score
-/// when there is one and validation data; then training stops only once neither the score
-/// nor the validation loss improved for `patience` epochs.
+/// A network with its optimiser: what [`fit`] steps, scores and keeps.
+pub trait Learner {
+    /// The network as burn holds it (on the training device).
+    type Model: Module;
+    /// The loss of `batch` with input noise from `rng` (before the step), then one optimiser
+    /// step on it.
+    fn step(&mut self, batch: &[SampleAt], rng: &mut NoiseRng) -> Result<f64, LearnError>;
+    /// The weights to score and keep now (averaged when weight averaging is on).
+    fn model(&self) -> Self::Model;
+    /// The loss of `batch` without noise under `model` (a [`Self::model`] moved to the plain
+    /// device by `valid()`).
+    fn loss(&self, model: &Self::Model, batch: &[SampleAt]) -> Result<f64, LearnError>;
+}
+
+/// A burn module trained by burn's autodiff and Adam on the loss
+/// `loss(model, batch, device, noise)` (`noise` is `Some` in training mode).
+pub struct BurnLearner<M, F> {
+    model: M,
+    optim: ModuleOptimizer,
+    average: WeightAverage,
+    learning_rate: f64,
+    device: Device,
+    loss: F,
+}
+
+impl<M, F> BurnLearner<M, F>
+where
+    M: Module,
+    F: Fn(&M, &[SampleAt], &Device, Option<&mut NoiseRng>) -> Tensor<1>,
+{
+    /// `model` on the autodiff `device`, at `cfg`'s learning rate and weight averaging.
+    pub fn new(model: M, cfg: &TrainConfig, device: &Device, loss: F) -> Self {
+        Self {
+            model,
+            optim: AdamConfig::new().init(),
+            average: WeightAverage::new(cfg.weight_average_batches),
+            learning_rate: cfg.learning_rate,
+            device: device.clone(),
+            loss,
+        }
+    }
+}
+
+impl<M, F> Learner for BurnLearner<M, F>
+where
+    M: Module,
+    F: Fn(&M, &[SampleAt], &Device, Option<&mut NoiseRng>) -> Tensor<1>,
+{
+    type Model = M;
+
+    fn step(&mut self, batch: &[SampleAt], rng: &mut NoiseRng) -> Result<f64, LearnError> {
+        let l = (self.loss)(&self.model, batch, &self.device, Some(rng));
+        let value = scalar(l.clone())?;
+        if value.is_finite() {
+            let grads = GradientsParams::from_grads(l.backward(), &self.model);
+            self.model = self
+                .optim
+                .step(self.learning_rate, self.model.clone(), grads);
+            self.average.update(&self.model);
+        }
+        Ok(value)
+    }
+
+    fn model(&self) -> M {
+        self.average.apply(self.model.clone())
+    }
+
+    fn loss(&self, model: &M, batch: &[SampleAt]) -> Result<f64, LearnError> {
+        scalar((self.loss)(
+            model,
+            batch,
+            &self.device.clone().inner(),
+            None,
+        ))
+    }
+}
+
+/// Trains `learner`'s network. Returns the weights with the best validation loss, or with
+/// the best `select` score when there is one and validation data; then training stops only
+/// once neither the score nor the validation loss improved for `patience` epochs.
 #[allow(clippy::too_many_arguments)]
-pub fn fit<M, F>(
-    mut model: M,
+pub fn fit<L: Learner>(
+    mut learner: L,
     name: &str,
     cfg: &TrainConfig,
     seed: u64,
     train: &[SampleAt],
     validation: &[SampleAt],
-    device: &Device,
     bar: &ProgressBar,
-    select: Option<Selection<'_, M>>,
-    loss: F,
-) -> Result<(M, Curve), LearnError>
-where
-    M: Module,
-    F: Fn(&M, &[SampleAt], &Device, Option<&mut NoiseRng>) -> Tensor<1>,
-{
+    select: Option<Selection<'_, L::Model>>,
+) -> Result<(L::Model, Curve), LearnError> {
     if train.is_empty() {
         return Err(LearnError::Data(format!("{name}: no training samples")));
     }
     let mut rng = NoiseRng::seed_from_u64(seed);
-    let mut optim = AdamConfig::new().init();
     let bs = cfg.batch_size.max(1);
     let mut order: Vec<SampleAt> = train.to_vec();
     let mut val: Vec<SampleAt> = validation.to_vec();
     shuffle(&mut val, &mut rng);
     val.truncate(cfg.validation_batches.max(1) * bs);
-    let plain = device.clone().inner();
     let mut curve = Curve {
         name: name.to_string(),
         train: Vec::new(),
@@ -89,8 +157,7 @@ where
         seconds: 0.0,
     };
     let started = std::time::Instant::now();
-    let mut average = WeightAverage::new(cfg.weight_average_batches);
-    let mut best = (f64::INFINITY, model.clone());
+    let mut best = (f64::INFINITY, learner.model());
     let mut cursor = order.len();
     let mut since_best = 0;
     // Lowest validation loss so far: with a selection score, training also goes on while this
@@ -117,22 +184,18 @@ where
             let end = (cursor + bs).min(order.len());
             let batch = &order[cursor..end];
             cursor = end;
-            let l = loss(&model, batch, device, Some(&mut rng));
-            let value = scalar(l.clone())?;
+            let value = learner.step(batch, &mut rng)?;
             if !value.is_finite() {
                 return Err(LearnError::Training(format!(
                     "{name}: loss became {value} at epoch {epoch}; lower learning_rate"
                 )));
             }
             sum += value;
-            let grads = GradientsParams::from_grads(l.backward(), &model);
-            model = optim.step(cfg.learning_rate, model, grads);
-            average.update(&model);
             bar.inc(1);
         }
         let train_loss = sum / batches_per_epoch as f64;
         // What is scored and kept: the averaged weights (the raw ones without averaging).
-        let kept = average.apply(model.clone());
+        let kept = learner.model();
         let (val_loss, selected) = if val.is_empty() {
             (f64::NAN, None)
         } else {
@@ -140,7 +203,7 @@ where
             let mut total = 0.0;
             let mut count = 0;
             for chunk in val.chunks(bs) {
-                total += scalar(loss(&m, chunk, &plain, None))? * chunk.len() as f64;
+                total += learner.loss(&m, chunk)? * chunk.len() as f64;
                 count += chunk.len();
             }
             let selected = select.map(|f| f(&m)).transpose()?;
@@ -212,10 +275,9 @@ mod tests {
             }
         };
         let bar = ProgressBar::hidden();
-        let (_, curve) = fit(
-            model, "net", cfg, 1, &samples, &samples, &device, &bar, select, loss,
-        )
-        .expect("trains");
+        let learner = BurnLearner::new(model, cfg, &device, loss);
+        let (_, curve) =
+            fit(learner, "net", cfg, 1, &samples, &samples, &bar, select).expect("trains");
         curve
     }
 

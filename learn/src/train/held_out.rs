@@ -7,7 +7,8 @@
 //! `F(k)`: for the upper LSTM `F̂(k+1) = F(k)`, for a lower MLP `L̂(k+1) = F(k)`, for the
 //! L-to-F MLP `F̂(k+1) = F(k)`.
 
-use super::nets::{cube, matrix, to_vec, LstmNet, MlpNet};
+use super::bptt::{self, FlatLstm, RunSpec};
+use super::nets::{matrix, to_vec, LstmNet, MlpNet};
 use crate::error::LearnError;
 use crate::gripper;
 use crate::kernels::Activation;
@@ -173,14 +174,14 @@ pub fn lstm_error(
     outputs: usize,
     name: &str,
     samples: &[SampleAt],
-    device: &Device,
 ) -> Result<Option<HeldOutError>, LearnError> {
     let (d, s, n) = (data.dim, data.sequence_length, data.horizon);
+    let flat = FlatLstm::from_net(net)?;
     let mut acc = Acc::new(d);
     for chunk in samples.chunks(16) {
         let (mut x, mut yf, mut yl) = (Vec::new(), Vec::new(), Vec::new());
         data.window_batch(chunk, &mut x, &mut yf, &mut yl);
-        let pred = to_vec(net.forward(cube(x.clone(), chunk.len(), s, d, device)))?;
+        let (pred, _) = bptt::run_windows(&flat, &spec(data, 1, 0.0), &x, chunk.len(), s);
         for (b, &(p, t0)) in chunk.iter().enumerate() {
             let valid = valid_steps(data, p, t0);
             for k in 0..s.min(valid) {
@@ -199,6 +200,17 @@ pub fn lstm_error(
     Ok(acc.finish(name))
 }
 
+/// How an upper LSTM runs on `data`, re-anchored every `every` steps and pulled by `pull`.
+fn spec(data: &Prepared, every: usize, pull: f32) -> RunSpec {
+    RunSpec {
+        dim: data.dim,
+        horizon: data.horizon,
+        every,
+        pull,
+        residual: data.residual,
+    }
+}
+
 /// Runs an upper LSTM over the windows `samples` fed its own predictions, as in closed loop
 /// (re-anchored to the recording every `every` model steps, pulled the fraction `pull` of the
 /// way to it at every other step), and hands `visit` each window's recorded inputs, the inputs
@@ -209,20 +221,15 @@ fn rollouts(
     every: usize,
     pull: f32,
     samples: &[SampleAt],
-    device: &Device,
     mut visit: impl FnMut(&[f32], &[f32], usize),
 ) -> Result<(), LearnError> {
     let (d, s) = (data.dim, data.sequence_length);
+    let flat = FlatLstm::from_net(net)?;
     for chunk in samples.chunks(16) {
         let (mut x, mut yf, mut yl) = (Vec::new(), Vec::new(), Vec::new());
         data.window_batch(chunk, &mut x, &mut yf, &mut yl);
-        let (_, seen) = net.rollout(
-            cube(x.clone(), chunk.len(), s, d, device),
-            every.max(1),
-            pull,
-            data.residual,
-        );
-        let seen = to_vec(seen)?;
+        let (_, seen) =
+            bptt::run_windows(&flat, &spec(data, every.max(1), pull), &x, chunk.len(), s);
         for (b, &(p, t0)) in chunk.iter().enumerate() {
             let rows = b * s * d..(b + 1) * s * d;
             visit(
@@ -247,12 +254,11 @@ pub fn lstm_rollout_error(
     pull: f32,
     name: &str,
     samples: &[SampleAt],
-    device: &Device,
 ) -> Result<Option<HeldOutError>, LearnError> {
     let d = data.dim;
     let every = every.max(1);
     let mut acc = Acc::new(d);
-    rollouts(data, net, every, pull, samples, device, |x, seen, valid| {
+    rollouts(data, net, every, pull, samples, |x, seen, valid| {
         for k in 0..valid {
             let anchor = k - k % every;
             acc.add(
@@ -279,14 +285,13 @@ pub fn grasp_pose_error(
     gripper_joint: usize,
     period_s: f64,
     samples: &[SampleAt],
-    device: &Device,
 ) -> Result<Option<f64>, LearnError> {
     let d = data.dim;
     let joints = d / 3;
     let arm: Vec<usize> = (0..joints).filter(|&c| c != gripper_joint).collect();
     let window = (gripper::EVENT_WINDOW_S / period_s).round() as usize;
     let (mut sum, mut windows) = (0.0, 0);
-    rollouts(data, net, every, pull, samples, device, |x, seen, valid| {
+    rollouts(data, net, every, pull, samples, |x, seen, valid| {
         let (mut recorded, mut plan) = (x[..valid * d].to_vec(), seen[..valid * d].to_vec());
         data.norm.denormalise_rows(&mut recorded);
         data.norm.denormalise_rows(&mut plan);
@@ -421,18 +426,9 @@ mod tests {
         net.head.weight = Param::from_tensor(Tensor::zeros([8, 6], &device));
         net.head.bias = Some(Param::from_tensor(Tensor::zeros([6], &device)));
         let period_s = DECIMATION as f64 / RATE_HZ;
-        let e = grasp_pose_error(
-            &prepared,
-            &net,
-            1000,
-            0.0,
-            1,
-            period_s,
-            &prepared.windows.1,
-            &device,
-        )
-        .expect("runs")
-        .expect("the gripper closes in every held-out window");
+        let e = grasp_pose_error(&prepared, &net, 1000, 0.0, 1, period_s, &prepared.windows.1)
+            .expect("runs")
+            .expect("the gripper closes in every held-out window");
         // At the grasp (2 s) the arm is at 0.3 rad, and the plan holds the arm where its
         // window started (tick t0 of the decimation phase, 0.003 rad per tick); the gripper's
         // own 0.5 rad is not counted.

@@ -12,11 +12,14 @@
 //! softmax proportion head over the frozen primitives in the loop.
 
 pub mod average;
+mod bptt;
 pub mod config;
 pub mod fit;
 pub mod held_out;
+mod matmul;
 pub mod nets;
 pub mod plot;
+mod upper;
 
 pub use config::{LstmSize, MlpSize, TrainConfig, UpperSelection};
 pub use fit::Curve;
@@ -29,15 +32,16 @@ use crate::model::{
 use crate::prepare::{prepare, Demonstrations, PrepareConfig, Prepared, SampleAt};
 use crate::roles::{assign, spread};
 use burn::module::Module;
-use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Tensor};
-use fit::{fit, NoiseRng, Selection};
+use fit::{fit, BurnLearner, NoiseRng, Selection};
 use indicatif::{ProgressBar, ProgressStyle};
-use nets::{cube, matrix, Init, LstmNet, MlpNet};
+use nets::{matrix, Init, LstmNet, MlpNet};
 use rand_distr::{Distribution, StandardNormal};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
+#[cfg(test)]
+use {burn::tensor::activation::softmax, nets::cube};
 
 /// Whether training draws progress bars on the terminal.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -153,7 +157,6 @@ fn as_run_error(
     net: &LstmNet,
     name: &str,
     windows: &[SampleAt],
-    device: &Device,
 ) -> Result<Option<HeldOutError>, LearnError> {
     held_out::lstm_rollout_error(
         data,
@@ -162,7 +165,6 @@ fn as_run_error(
         config.rollout_pull,
         name,
         windows,
-        device,
     )
 }
 
@@ -181,6 +183,7 @@ fn mlp_sizes(input: usize, size: MlpSize, output: usize) -> Vec<usize> {
 }
 
 /// One run of an upper LSTM over a batch ([`Ctx::run_upper`]).
+#[cfg(test)]
 struct UpperRun {
     /// Raw outputs `[B, S, outputs]`.
     out: Tensor<3>,
@@ -199,6 +202,8 @@ struct Ctx<'a> {
 }
 
 impl Ctx<'_> {
+    /// The upper LSTM's loss under burn's autodiff: the reference [`bptt`] is tested against.
+    #[cfg(test)]
     fn lstm_loss(
         &self,
         m: &LstmNet,
@@ -217,6 +222,7 @@ impl Ctx<'_> {
     /// Runs an upper LSTM on the batch `x` (`[B, S, D]` flat) the way it runs in closed loop
     /// ([`TrainConfig::rollout_steps`]), with input noise drawn once per rollout segment (per
     /// state without rollouts), so a segment moves as a whole, as if the arm stood elsewhere.
+    #[cfg(test)]
     fn run_upper(
         &self,
         m: &LstmNet,
@@ -288,6 +294,7 @@ impl Ctx<'_> {
         })
     }
 
+    /// Trains an MLP with burn's autodiff on `loss`.
     fn run<M: Module>(
         &mut self,
         model: M,
@@ -298,24 +305,38 @@ impl Ctx<'_> {
         loss: impl Fn(&Self, &M, &[SampleAt], &Device, Option<&mut NoiseRng>) -> Tensor<1>,
     ) -> Result<M, LearnError> {
         let device = self.device.clone();
+        let learner = BurnLearner::new(model, self.cfg, &device, |m, at, dev, rng| {
+            loss(self, m, at, dev, rng)
+        });
         let (m, curve) = fit(
-            model,
-            name,
-            self.cfg,
-            seed,
-            &split.0,
-            &split.1,
-            &device,
-            &self.bar,
-            select,
-            |m, at, dev, rng| loss(self, m, at, dev, rng),
+            learner, name, self.cfg, seed, &split.0, &split.1, &self.bar, select,
+        )?;
+        self.curves.push(curve);
+        Ok(m)
+    }
+
+    /// Trains an upper LSTM ([`upper::UpperLearner`]); with `bank`, the learning-based one.
+    fn run_upper_lstm(
+        &mut self,
+        model: &LstmNet,
+        name: &str,
+        seed: u64,
+        select: Option<Selection<'_, LstmNet>>,
+        bank: Option<bptt::PrimitiveBank>,
+    ) -> Result<LstmNet, LearnError> {
+        let learner = upper::UpperLearner::new(model, self.data, self.cfg, bank, &self.device)?;
+        let windows = &self.data.windows;
+        let (m, curve) = fit(
+            learner, name, self.cfg, seed, &windows.0, &windows.1, &self.bar, select,
         )?;
         self.curves.push(curve);
         Ok(m)
     }
 }
 
-/// Learning-based loss: prediction error of `F̂` plus error of the softmax-weighted primitives.
+/// Learning-based loss: prediction error of `F̂` plus error of the softmax-weighted primitives,
+/// under burn's autodiff (the reference [`bptt`] is tested against).
+#[cfg(test)]
 fn learning_loss(
     ctx: &Ctx<'_>,
     m: &LstmNet,
@@ -403,6 +424,25 @@ pub fn load_demonstrations(
     })
 }
 
+/// What [`prepare`] needs of `config`, at `decimation` servo ticks per model step.
+fn prepare_config(config: &TrainConfig, decimation: usize) -> PrepareConfig {
+    PrepareConfig {
+        decimation,
+        horizon: config.horizon,
+        sequence_length: config.sequence_length,
+        residual: config.residual,
+        residual_l_to_f: config.residual_l_to_f,
+        lower_target: config.lower_target,
+        std_floor: config.std_floor,
+        validation_fraction: config.validation_fraction,
+        primitives_per_demo: config.primitives_per_demo,
+        segment_jitter: config.segment_jitter,
+        segment_overlap: config.segment_overlap,
+        limit_margin: config.limit_margin,
+        seed: config.seed,
+    }
+}
+
 /// Trains every network on the demonstrations of its role in `data` and writes the model
 /// directory `model_dir` (`manifest.json`, `weights.safetensors` with the networks and the
 /// playback reference, `loss.png`, `training.json`).
@@ -422,25 +462,7 @@ pub fn train_demonstrations(
     }
     let decimation = ((data.servo_rate_hz * config.model_period_s).round() as usize).max(1);
     let roles = assign(data, &config.target_task, &config.primitive_tasks)?;
-    let prepared = prepare(
-        data,
-        &roles,
-        &PrepareConfig {
-            decimation,
-            horizon: config.horizon,
-            sequence_length: config.sequence_length,
-            residual: config.residual,
-            residual_l_to_f: config.residual_l_to_f,
-            lower_target: config.lower_target,
-            std_floor: config.std_floor,
-            validation_fraction: config.validation_fraction,
-            primitives_per_demo: config.primitives_per_demo,
-            segment_jitter: config.segment_jitter,
-            segment_overlap: config.segment_overlap,
-            limit_margin: config.limit_margin,
-            seed: config.seed,
-        },
-    )?;
+    let prepared = prepare(data, &roles, &prepare_config(config, decimation))?;
     let device = Device::flex().autodiff();
     let mut init = Init::new(config.seed);
     let bar = match progress {
@@ -488,7 +510,7 @@ pub fn train_demonstrations(
         prepared.windows.1.iter().step_by(step).copied().collect();
     // The as-run selection score: the joint-angle error, mean over joints (NaN: no windows).
     let as_run = |m: &LstmNet| {
-        let e = as_run_error(&prepared, config, m, "", &selection_windows, &plain)?;
+        let e = as_run_error(&prepared, config, m, "", &selection_windows)?;
         Ok(e.map_or(f64::NAN, |e| e.by_kind()[0].0))
     };
     let gripper_joint = crate::gripper::joint_index(&data.joint_names);
@@ -503,7 +525,6 @@ pub fn train_demonstrations(
                 g,
                 decimation as f64 / data.servo_rate_hz,
                 &selection_windows,
-                &plain,
             )?,
             None => None,
         };
@@ -515,27 +536,13 @@ pub fn train_demonstrations(
         UpperSelection::GraspPose => Some(&grasp_pose),
     };
     // The first run starts from the shared initialiser's stream, every restart from its own.
-    let mut upper = ctx.run(
-        upper,
-        names::UPPER,
-        seed(1),
-        &prepared.windows,
-        upper_select,
-        Ctx::lstm_loss,
-    )?;
+    let mut upper = ctx.run_upper_lstm(&upper, names::UPPER, seed(1), upper_select, None)?;
     let (mut upper_scores, mut kept_restart) = (vec![ctx.kept_score()], 0);
     for r in 1..config.upper_restarts.max(1) {
         let restart_seed = seed(1_000 + r as u64);
         let net = upper_net(&mut Init::new(restart_seed));
         let name = format!("{} (restart {})", names::UPPER, r + 1);
-        let m = ctx.run(
-            net,
-            &name,
-            restart_seed,
-            &prepared.windows,
-            upper_select,
-            Ctx::lstm_loss,
-        )?;
+        let m = ctx.run_upper_lstm(&net, &name, restart_seed, upper_select, None)?;
         let score = ctx.kept_score();
         // `total_cmp`: a NaN score (no held-out data) never beats a number.
         if score.total_cmp(&upper_scores[kept_restart]).is_lt() {
@@ -552,7 +559,6 @@ pub fn train_demonstrations(
         n * d,
         names::UPPER,
         &prepared.windows.1,
-        &plain,
     )?);
     held_out.extend(held_out::lstm_rollout_error(
         &prepared,
@@ -561,7 +567,6 @@ pub fn train_demonstrations(
         0.0,
         FREE_RUN_NAME,
         &prepared.windows.1,
-        &plain,
     )?);
     held_out.extend(as_run_error(
         &prepared,
@@ -569,7 +574,6 @@ pub fn train_demonstrations(
         &upper.valid(),
         &format!("{}{AS_RUN_SUFFIX}", names::UPPER),
         &prepared.windows.1,
-        &plain,
     )?);
 
     let lower_sizes = mlp_sizes((1 + n) * d, config.lower, d);
@@ -650,21 +654,13 @@ pub fn train_demonstrations(
             &mut init,
             &device,
         );
-        let lu = ctx.run(
-            lu,
+        let bank = bptt::PrimitiveBank::new(&prims, config.activation)?;
+        let lu = ctx.run_upper_lstm(
+            &lu,
             names::LEARNING_UPPER,
             seed(4),
-            &prepared.windows,
             upper_select,
-            |c, m, at, dev, rng| {
-                // Validation runs on the plain device: move the frozen primitives there too.
-                if dev.is_autodiff() {
-                    learning_loss(c, m, &prims, at, dev, rng)
-                } else {
-                    let plain: Vec<MlpNet> = prims.iter().map(Module::valid).collect();
-                    learning_loss(c, m, &plain, at, dev, rng)
-                }
-            },
+            Some(bank),
         )?;
         networks.push(lu.valid().export(names::LEARNING_UPPER, &mut store)?);
         held_out.extend(held_out::lstm_error(
@@ -673,7 +669,6 @@ pub fn train_demonstrations(
             n * d + prims.len(),
             names::LEARNING_UPPER,
             &prepared.windows.1,
-            &plain,
         )?);
         held_out.extend(as_run_error(
             &prepared,
@@ -681,7 +676,6 @@ pub fn train_demonstrations(
             &lu.valid(),
             &format!("{}{AS_RUN_SUFFIX}", names::LEARNING_UPPER),
             &prepared.windows.1,
-            &plain,
         )?);
     }
     ctx.bar.finish_and_clear();
