@@ -190,3 +190,17 @@ pub fn median_p99(samples: &mut [f64]) -> (f64, f64) {
     let pick = |q: f64| samples[((samples.len() - 1) as f64 * q).round() as usize];
     (pick(0.5), pick(0.99))
 }
+
+/// The CPU's model name (Linux `/proc/cpuinfo`), to print beside every figure; `unknown CPU`
+/// elsewhere.
+pub fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|info| {
+            info.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split_once(':'))
+                .map(|(_, name)| name.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into())
+}

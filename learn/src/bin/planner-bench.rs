@@ -223,6 +223,7 @@ fn main() {
         fma: peak_fma_per_second(),
         int_mac: peak_int_mac_per_second(),
     };
+    println!("CPU: {}", learn::bench::cpu_model());
     println!("kernel ISA: {:?}", Isa::from_env_or_detect());
     println!(
         "peak f32 FMA rate (one core, {:?}): {:.1} GFMA/s; peak int16 MAC rate (vpmaddwd): \

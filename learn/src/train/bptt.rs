@@ -295,7 +295,8 @@ pub struct Tape {
     lower_in: Vec<f32>,
     lhat: Vec<f32>,
     weights: Vec<f32>,
-    acts: Vec<Vec<f32>>,
+    /// Per primitive, its layers' activations on one chunk of rows.
+    acts: Vec<Vec<Vec<f32>>>,
     grad_a: Vec<f32>,
     grad_b: Vec<f32>,
     d_lower_in: Vec<f32>,
@@ -311,6 +312,10 @@ fn time_major(src: &[f32], b: usize, s: usize, w: usize, dst: &mut Vec<f32>) {
         }
     }
 }
+
+/// Rows the primitive bank runs at a time (its activations for 30 quick-preset primitives:
+/// about 9 MB); a few in tests, so that they cross chunk boundaries.
+const PRIMITIVE_ROWS: usize = if cfg!(test) { 16 } else { 512 };
 
 fn sigmoid(v: f32) -> f32 {
     1.0 / (1.0 + (-v).exp())
@@ -556,52 +561,64 @@ fn proportion_loss(
     }
     tape.lhat.clear();
     tape.lhat.resize(rows * d, 0.0);
-    for (k, prim) in bank.prims.iter().enumerate() {
-        prim.forward(&tape.lower_in, rows, bank.activation, &mut tape.acts);
-        let y = &tape.acts[prim.layers.len() - 1];
-        for r in 0..rows {
-            let w = tape.weights[r * np + k];
-            for j in 0..d {
-                tape.lhat[r * d + j] += y[r * d + j] * w;
-            }
-        }
-    }
-    let mut sum = 0.0f64;
-    let scale = 2.0 / (rows * d) as f32;
-    for (l, y) in tape.lhat.iter_mut().zip(&tape.yl) {
-        let e = *l - y;
-        sum += f64::from(e * e);
-        // From here on `lhat` holds the loss gradient at the weighted sum.
-        *l = scale * e;
-    }
     if grad {
         tape.d_lower_in.clear();
         tape.d_lower_in.resize(rows * wl, 0.0);
         tape.d_weights.clear();
         tape.d_weights.resize(rows * np, 0.0);
+    }
+    tape.acts.resize_with(np, Vec::new);
+    let mut sum = 0.0f64;
+    let scale = 2.0 / (rows * d) as f32;
+    // Rows are independent here: a chunk at a time, every primitive's activations are kept
+    // from the forward pass to the backward one without holding them for the whole batch.
+    for start in (0..rows).step_by(PRIMITIVE_ROWS) {
+        let n = PRIMITIVE_ROWS.min(rows - start);
+        let input = &tape.lower_in[start * wl..][..n * wl];
+        let lhat = &mut tape.lhat[start * d..][..n * d];
         for (k, prim) in bank.prims.iter().enumerate() {
-            prim.forward(&tape.lower_in, rows, bank.activation, &mut tape.acts);
-            let y = &tape.acts[prim.layers.len() - 1];
-            tape.grad_a.resize(rows * d, 0.0);
-            for r in 0..rows {
-                let w = tape.weights[r * np + k];
+            prim.forward(input, n, bank.activation, &mut tape.acts[k]);
+            let y = &tape.acts[k][prim.layers.len() - 1];
+            for r in 0..n {
+                let w = tape.weights[(start + r) * np + k];
+                for j in 0..d {
+                    lhat[r * d + j] += y[r * d + j] * w;
+                }
+            }
+        }
+        for (l, y) in lhat.iter_mut().zip(&tape.yl[start * d..]) {
+            let e = *l - y;
+            sum += f64::from(e * e);
+            // From here on `lhat` holds the loss gradient at the weighted sum.
+            *l = scale * e;
+        }
+        if !grad {
+            continue;
+        }
+        for (k, prim) in bank.prims.iter().enumerate() {
+            let y = &tape.acts[k][prim.layers.len() - 1];
+            tape.grad_a.resize(n * d, 0.0);
+            for r in 0..n {
+                let w = tape.weights[(start + r) * np + k];
                 let mut dw = 0.0;
                 for j in 0..d {
-                    let g = tape.lhat[r * d + j];
+                    let g = lhat[r * d + j];
                     dw += y[r * d + j] * g;
                     tape.grad_a[r * d + j] = g * w;
                 }
-                tape.d_weights[r * np + k] = dw;
+                tape.d_weights[(start + r) * np + k] = dw;
             }
             prim.input_gradient(
-                &tape.acts,
+                &tape.acts[k],
                 &mut tape.grad_a,
-                rows,
+                n,
                 bank.activation,
                 &mut tape.grad_b,
-                &mut tape.d_lower_in,
+                &mut tape.d_lower_in[start * wl..][..n * wl],
             );
         }
+    }
+    if grad {
         for r in 0..rows {
             let w = &tape.weights[r * np..][..np];
             let dw = &tape.d_weights[r * np..][..np];

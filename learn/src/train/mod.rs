@@ -12,13 +12,14 @@
 //! softmax proportion head over the frozen primitives in the loop.
 
 pub mod average;
-mod bptt;
+pub mod bptt;
 pub mod config;
 pub mod fit;
 pub mod held_out;
 mod matmul;
 pub mod nets;
 pub mod plot;
+pub mod reference;
 mod upper;
 
 pub use config::{LstmSize, MlpSize, TrainConfig, UpperSelection};
@@ -40,8 +41,6 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-#[cfg(test)]
-use {burn::tensor::activation::softmax, nets::cube};
 
 /// Whether training draws progress bars on the terminal.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -182,17 +181,6 @@ fn mlp_sizes(input: usize, size: MlpSize, output: usize) -> Vec<usize> {
     s
 }
 
-/// One run of an upper LSTM over a batch ([`Ctx::run_upper`]).
-#[cfg(test)]
-struct UpperRun {
-    /// Raw outputs `[B, S, outputs]`.
-    out: Tensor<3>,
-    /// The inputs it saw `[B, S, D]` (its own predictions between rollout anchors).
-    seen: Tensor<3>,
-    /// Its predicted plan `[B, S, n·D]` in the targets' frame.
-    plan: Tensor<3>,
-}
-
 struct Ctx<'a> {
     cfg: &'a TrainConfig,
     data: &'a Prepared,
@@ -202,55 +190,6 @@ struct Ctx<'a> {
 }
 
 impl Ctx<'_> {
-    /// The upper LSTM's loss under burn's autodiff: the reference [`bptt`] is tested against.
-    #[cfg(test)]
-    fn lstm_loss(
-        &self,
-        m: &LstmNet,
-        at: &[SampleAt],
-        dev: &Device,
-        rng: Option<&mut NoiseRng>,
-    ) -> Tensor<1> {
-        let p = self.data;
-        let (mut x, mut yf, mut yl) = (Vec::new(), Vec::new(), Vec::new());
-        p.window_batch(at, &mut x, &mut yf, &mut yl);
-        let (b, s, d, n) = (at.len(), p.sequence_length, p.dim, p.horizon);
-        let run = self.run_upper(m, x, b, rng, dev);
-        mse(run.plan, cube(yf, b, s, n * d, dev))
-    }
-
-    /// Runs an upper LSTM on the batch `x` (`[B, S, D]` flat) the way it runs in closed loop
-    /// ([`TrainConfig::rollout_steps`]), with input noise drawn once per rollout segment (per
-    /// state without rollouts), so a segment moves as a whole, as if the arm stood elsewhere.
-    #[cfg(test)]
-    fn run_upper(
-        &self,
-        m: &LstmNet,
-        x: Vec<f32>,
-        b: usize,
-        rng: Option<&mut NoiseRng>,
-        dev: &Device,
-    ) -> UpperRun {
-        let (s, d, n) = (self.data.sequence_length, self.data.dim, self.data.horizon);
-        let row = d * self.cfg.rollout_steps.max(1);
-        let x = cube(noisy(x, self.cfg.input_noise, rng, row, d), b, s, d, dev);
-        let rolled = self.data.residual && self.cfg.rollout_steps > 1;
-        let (out, seen) = m.rollout(
-            x.clone(),
-            self.cfg.rollout_steps,
-            self.cfg.rollout_pull,
-            self.data.residual,
-        );
-        let mut plan = out.clone().narrow(2, 0, n * d);
-        if rolled {
-            // Residual predictions from the inputs the LSTM saw, re-expressed as changes from
-            // the recorded (noisy) inputs, the targets' frame: on a rolled-out step the network
-            // must also undo the drift of its own earlier predictions.
-            plan = plan + Tensor::cat(vec![seen.clone() - x; n], 2);
-        }
-        UpperRun { out, seen, plan }
-    }
-
     fn lower_loss(
         &self,
         m: &MlpNet,
@@ -332,44 +271,6 @@ impl Ctx<'_> {
         self.curves.push(curve);
         Ok(m)
     }
-}
-
-/// Learning-based loss: prediction error of `F̂` plus error of the softmax-weighted primitives,
-/// under burn's autodiff (the reference [`bptt`] is tested against).
-#[cfg(test)]
-fn learning_loss(
-    ctx: &Ctx<'_>,
-    m: &LstmNet,
-    prims: &[MlpNet],
-    at: &[SampleAt],
-    dev: &Device,
-    rng: Option<&mut NoiseRng>,
-) -> Tensor<1> {
-    let p = ctx.data;
-    let (mut x, mut yf, mut yl) = (Vec::new(), Vec::new(), Vec::new());
-    p.window_batch(at, &mut x, &mut yf, &mut yl);
-    let (b, s, d, n, np) = (at.len(), p.sequence_length, p.dim, p.horizon, prims.len());
-    let UpperRun {
-        out,
-        seen: x,
-        plan: fhat_target_frame,
-    } = ctx.run_upper(m, x, b, rng, dev);
-    let fhat = out.clone().narrow(2, 0, n * d);
-    let w = softmax(out.narrow(2, n * d, np), 2);
-    // Residual networks: the plan the primitives see is F(k) plus the predicted changes (the
-    // targets `yf`, `yl` are changes too, and the proportions sum to 1).
-    let plan = if p.residual {
-        fhat.clone() + Tensor::cat(vec![x.clone(); n], 2)
-    } else {
-        fhat.clone()
-    };
-    let lower_in = Tensor::cat(vec![x, plan], 2);
-    let mut lhat: Tensor<3> = Tensor::zeros([b, s, d], dev);
-    for (k, prim) in prims.iter().enumerate() {
-        let o = prim.forward(lower_in.clone(), ctx.cfg.activation);
-        lhat = lhat + o * w.clone().narrow(2, k, 1);
-    }
-    mse(fhat_target_frame, cube(yf, b, s, n * d, dev)) + mse(lhat, cube(yl, b, s, d, dev))
 }
 
 /// Reads the LeRobotDataset v3 folder `dataset_dir` (episodes filtered by

@@ -165,9 +165,8 @@ mod tests {
     use crate::kernels::Activation;
     use crate::prepare::prepare;
     use crate::train::nets::{to_vec, Init, MlpNet};
-    use crate::train::{learning_loss, prepare_config, Ctx};
+    use crate::train::{prepare_config, reference};
     use burn::tensor::Tensor;
-    use indicatif::ProgressBar;
 
     /// Burn's gradient of `loss` for `net`, in [`FlatLstm`]'s layout.
     fn burn_grad(net: &LstmNet, loss: &Tensor<1>) -> Vec<f32> {
@@ -226,13 +225,6 @@ mod tests {
             let prepared = prepare(&data, &roles, &prepare_config(&cfg, 20)).expect("prepares");
             let (d, nd) = (prepared.dim, prepared.dim * prepared.horizon);
             let device = Device::flex().autodiff();
-            let ctx = Ctx {
-                cfg: &cfg,
-                data: &prepared,
-                device: device.clone(),
-                bar: ProgressBar::hidden(),
-                curves: Vec::new(),
-            };
             let at = &prepared.windows.0[..3];
             assert!(
                 prepared.sequence_length > 2 * every,
@@ -246,9 +238,21 @@ mod tests {
             for bank in [None, Some(&prims)] {
                 let outputs = nd + bank.map_or(0, |p| p.len());
                 let net = LstmNet::new(d, 6, 2, outputs, &mut init, &device);
+                let (mut x, mut yf, mut yl) = (Vec::new(), Vec::new(), Vec::new());
+                prepared.window_batch(at, &mut x, &mut yf, &mut yl);
+                let batch = Batch {
+                    x: &x,
+                    yf: &yf,
+                    yl: &yl,
+                    windows: at.len(),
+                    steps: prepared.sequence_length,
+                };
+                let spec = run_spec(&prepared, &cfg);
                 let reference = match bank {
-                    None => ctx.lstm_loss(&net, at, &device, None),
-                    Some(p) => learning_loss(&ctx, &net, p, at, &device, None),
+                    None => reference::upper_loss(&net, &spec, &batch, &device),
+                    Some(p) => {
+                        reference::learning_loss(&net, p, activation, &spec, &batch, &device)
+                    }
                 };
                 let want = to_vec(reference.clone()).expect("reads")[0] as f64;
                 let want_grad = burn_grad(&net, &reference);

@@ -1,0 +1,152 @@
+//! Time of one upper-LSTM training batch (loss and gradient, no optimiser step): burn's autodiff
+//! (the reference, `learn::train::reference`) against the hand-written back-propagation through
+//! time (`learn::train::bptt`), for the plain upper LSTM and the learning-based one with its
+//! 30 frozen primitives, at the quick and paper sizes. The batch has the two-object task's
+//! shape: 16 whole-episode windows of 400 model steps, 21 state channels, horizon 4, the state
+//! read every 32 steps and fed back in between, on random weights and inputs. Both are also
+//! checked to give the same loss.
+//!
+//! Run: `cargo run --release -p hpm-learn --bin train-bench [-- --reps N]` (median of N
+//! batches, 5 by default; the paper-size learning-based batch under burn takes seconds).
+
+use burn::tensor::Device;
+use learn::bench::{cpu_model, median_p99};
+use learn::kernels::Activation;
+use learn::synthetic::RandomWeights;
+use learn::train::bptt::{self, Batch, FlatLstm, PrimitiveBank, RunSpec, Tape};
+use learn::train::nets::{to_vec, Init, LstmNet, MlpNet};
+use learn::train::reference;
+use std::time::Instant;
+
+const DIM: usize = 21;
+const STEPS: usize = 400;
+const WINDOWS: usize = 16;
+const HORIZON: usize = 4;
+const PRIMITIVES: usize = 30;
+
+struct Size {
+    name: &'static str,
+    layers: usize,
+    hidden: usize,
+    /// Primitive MLP widths, input to output.
+    primitive: Vec<usize>,
+}
+
+fn median_ms(reps: usize, mut f: impl FnMut() -> f64) -> (f64, f64) {
+    let mut loss = 0.0;
+    let mut t: Vec<f64> = (0..reps)
+        .map(|_| {
+            let start = Instant::now();
+            loss = f();
+            start.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    (median_p99(&mut t).0, loss)
+}
+
+fn main() {
+    let reps = std::env::args()
+        .skip_while(|a| a != "--reps")
+        .nth(1)
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(5usize)
+        .max(1);
+    let lower_in = DIM * (1 + HORIZON);
+    let sizes = [
+        Size {
+            name: "quick",
+            layers: 2,
+            hidden: 32,
+            primitive: vec![lower_in, 64, 64, DIM],
+        },
+        Size {
+            name: "paper",
+            layers: 10,
+            hidden: 80,
+            primitive: [vec![lower_in], vec![200; 7], vec![DIM]].concat(),
+        },
+    ];
+    let spec = RunSpec {
+        dim: DIM,
+        horizon: HORIZON,
+        every: 32,
+        pull: 0.0,
+        residual: true,
+    };
+    let mut random = RandomWeights::new(11);
+    let rows = WINDOWS * STEPS;
+    let x = random.uniform(rows * DIM, 1.0);
+    let yf = random.uniform(rows * DIM * HORIZON, 0.1);
+    let yl = random.uniform(rows * DIM, 0.5);
+    let batch = Batch {
+        x: &x,
+        yf: &yf,
+        yl: &yl,
+        windows: WINDOWS,
+        steps: STEPS,
+    };
+    println!(
+        "upper-LSTM training batch ({WINDOWS} windows × {STEPS} steps, {DIM} channels, horizon \
+         {HORIZON}), one thread, median of {reps}, on {}",
+        cpu_model()
+    );
+    println!(
+        "{:<6} {:<15} {:>12} {:>12} {:>8} {:>16}",
+        "size", "network", "burn ms", "bptt ms", "speed-up", "bptt steps/s"
+    );
+    let device = Device::flex().autodiff();
+    for size in &sizes {
+        let prims: Vec<MlpNet> = (0..PRIMITIVES)
+            .map(|k| MlpNet::new(&size.primitive, &mut Init::new(100 + k as u64), &device))
+            .collect();
+        for learning in [false, true] {
+            let outputs = DIM * HORIZON + if learning { PRIMITIVES } else { 0 };
+            let net = LstmNet::new(
+                DIM,
+                size.hidden,
+                size.layers,
+                outputs,
+                &mut Init::new(3),
+                &device,
+            );
+            let (burn_ms, burn_loss) = median_ms(reps, || {
+                let l = if learning {
+                    reference::learning_loss(&net, &prims, Activation::Relu, &spec, &batch, &device)
+                } else {
+                    reference::upper_loss(&net, &spec, &batch, &device)
+                };
+                let _grads = l.backward();
+                f64::from(to_vec(l).expect("reads")[0])
+            });
+            let flat = FlatLstm::from_net(&net).expect("flat weights");
+            let bank =
+                learning.then(|| PrimitiveBank::new(&prims, Activation::Relu).expect("bank"));
+            let mut tape = Tape::default();
+            let mut grad = vec![0.0; flat.params.len()];
+            let (bptt_ms, bptt_loss) = median_ms(reps, || {
+                bptt::loss(
+                    &flat,
+                    &spec,
+                    bank.as_ref(),
+                    &batch,
+                    &mut tape,
+                    Some(&mut grad),
+                )
+            });
+            assert!(
+                (bptt_loss - burn_loss).abs() <= 1e-4 * burn_loss.abs().max(1e-3),
+                "{}: loss {bptt_loss} against burn's {burn_loss}",
+                size.name
+            );
+            println!(
+                "{:<6} {:<15} {:>12.1} {:>12.1} {:>7.1}× {:>16.0}",
+                size.name,
+                if learning { "learning-based" } else { "upper" },
+                burn_ms,
+                bptt_ms,
+                burn_ms / bptt_ms,
+                (rows as f64) / (bptt_ms / 1e3),
+            );
+        }
+    }
+}
