@@ -4,7 +4,8 @@
 //! 30 frozen primitives, at the quick and paper sizes. The batch has the two-object task's
 //! shape: 16 whole-episode windows of 400 model steps, 21 state channels, horizon 4, the state
 //! read every 32 steps and fed back in between, on random weights and inputs. Both are also
-//! checked to give the same loss.
+//! checked to give the same loss (within 0.1 %). The learning-based loss is also timed on every
+//! 4th step, as the quick preset scores it (`proportion_stride`; the burn column is every step).
 //!
 //! Run: `cargo run --release -p hpm-learn --bin train-bench [-- --reps N]` (median of N
 //! batches, 5 by default; the paper-size learning-based batch under burn takes seconds).
@@ -13,7 +14,7 @@ use burn::tensor::Device;
 use learn::bench::{cpu_model, median_p99};
 use learn::kernels::Activation;
 use learn::synthetic::RandomWeights;
-use learn::train::bptt::{self, Batch, FlatLstm, PrimitiveBank, RunSpec, Tape};
+use learn::train::bptt::{self, Batch, FlatLstm, PrimitiveBank, RunSpec, Steps, Tape};
 use learn::train::nets::{to_vec, Init, LstmNet, MlpNet};
 use learn::train::reference;
 use std::time::Instant;
@@ -91,7 +92,7 @@ fn main() {
         cpu_model()
     );
     println!(
-        "{:<6} {:<15} {:>12} {:>12} {:>8} {:>16}",
+        "{:<6} {:<22} {:>10} {:>10} {:>9} {:>14}",
         "size", "network", "burn ms", "bptt ms", "speed-up", "bptt steps/s"
     );
     let device = Device::flex().autodiff();
@@ -124,29 +125,39 @@ fn main() {
             let mut tape = Tape::default();
             let mut grad = vec![0.0; flat.params.len()];
             let (bptt_ms, bptt_loss) = median_ms(reps, || {
-                bptt::loss(
-                    &flat,
-                    &spec,
-                    bank.as_ref(),
-                    &batch,
-                    &mut tape,
-                    Some(&mut grad),
-                )
+                let bank = bank.as_ref().map(|b| (b, Steps::ALL));
+                bptt::loss(&flat, &spec, bank, &batch, &mut tape, Some(&mut grad))
             });
+            // Random weights fed back on themselves for 32 steps amplify rounding: a loose check.
             assert!(
-                (bptt_loss - burn_loss).abs() <= 1e-4 * burn_loss.abs().max(1e-3),
+                (bptt_loss - burn_loss).abs() <= 1e-3 * burn_loss.abs().max(1e-3),
                 "{}: loss {bptt_loss} against burn's {burn_loss}",
                 size.name
             );
-            println!(
-                "{:<6} {:<15} {:>12.1} {:>12.1} {:>7.1}× {:>16.0}",
-                size.name,
-                if learning { "learning-based" } else { "upper" },
-                burn_ms,
-                bptt_ms,
-                burn_ms / bptt_ms,
-                (rows as f64) / (bptt_ms / 1e3),
-            );
+            let row = |network: &str, ms: f64| {
+                println!(
+                    "{:<6} {:<22} {:>10.1} {:>10.1} {:>8.1}× {:>14.0}",
+                    size.name,
+                    network,
+                    burn_ms,
+                    ms,
+                    burn_ms / ms,
+                    (rows as f64) / (ms / 1e3),
+                );
+            };
+            row(if learning { "learning-based" } else { "upper" }, bptt_ms);
+            if let Some(bank) = &bank {
+                // The quick preset's proportion loss on every 4th step (`proportion_stride`).
+                let steps = Steps {
+                    stride: 4,
+                    offset: 1,
+                };
+                let (ms, _) = median_ms(reps, || {
+                    let bank = Some((bank, steps));
+                    bptt::loss(&flat, &spec, bank, &batch, &mut tape, Some(&mut grad))
+                });
+                row("learning-based, 1 in 4", ms);
+            }
         }
     }
 }

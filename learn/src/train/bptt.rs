@@ -254,6 +254,25 @@ impl PrimitiveBank {
     }
 }
 
+/// The model steps the proportion loss scores: every `stride`-th step of each window from
+/// step `offset`. Running the frozen primitives costs most of a learning-based batch; a
+/// strided subset with a fresh offset each batch scores the same loss in expectation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Steps {
+    /// Every this many steps (≥ 1).
+    pub stride: usize,
+    /// From this step (< `stride`).
+    pub offset: usize,
+}
+
+impl Steps {
+    /// Every step.
+    pub const ALL: Steps = Steps {
+        stride: 1,
+        offset: 0,
+    };
+}
+
 /// One batch of whole windows, batch-major as [`crate::prepare::Prepared::window_batch`] writes
 /// them: inputs `x [B, S, D]` (noise already added), plan targets `yf [B, S, n·D]`, leader
 /// targets `yl [B, S, D]` (read only with a primitive bank).
@@ -292,6 +311,8 @@ pub struct Tape {
     out: Vec<f32>,
     d_out: Vec<f32>,
     d_seen: Vec<f32>,
+    /// The rows the proportion loss scores.
+    rows: Vec<usize>,
     lower_in: Vec<f32>,
     lhat: Vec<f32>,
     weights: Vec<f32>,
@@ -328,12 +349,12 @@ fn tanh(v: f32) -> f32 {
 }
 
 /// The batch's loss under `net` (the upper loss `mse(plan, yf)`, plus with `bank` the
-/// proportion loss `mse(Σ softmax(w)·primitive, yl)`), and with `grad` its gradient with
-/// respect to `net.params` (overwritten).
+/// proportion loss `mse(Σ softmax(w)·primitive, yl)` on the bank's [`Steps`]), and with
+/// `grad` its gradient with respect to `net.params` (overwritten).
 pub fn loss(
     net: &FlatLstm,
     run: &RunSpec,
-    bank: Option<&PrimitiveBank>,
+    bank: Option<(&PrimitiveBank, Steps)>,
     batch: &Batch<'_>,
     tape: &mut Tape,
     grad: Option<&mut [f32]>,
@@ -341,7 +362,7 @@ pub fn loss(
     let (b, s, d, n) = (batch.windows, batch.steps, run.dim, run.horizon);
     let o = net.outputs;
     let nd = n * d;
-    let np = bank.map_or(0, PrimitiveBank::len);
+    let np = bank.map_or(0, |(bank, _)| bank.len());
     assert_eq!(net.inputs, d, "LSTM inputs vs state width");
     assert!(
         o >= nd + np,
@@ -380,9 +401,14 @@ pub fn loss(
         }
     }
     let mut total = sum / (rows * nd) as f64;
-    if let Some(bank) = bank {
+    if let Some((bank, steps)) = bank {
         time_major(batch.yl, b, s, d, &mut tape.yl);
-        total += proportion_loss(bank, run, o, rows, tape, grad.is_some());
+        tape.rows.clear();
+        let stride = steps.stride.max(1);
+        for t in (steps.offset.min(s)..s).step_by(stride) {
+            tape.rows.extend(t * b..(t + 1) * b);
+        }
+        total += proportion_loss(bank, run, o, tape, grad.is_some());
     }
     if let Some(grad) = grad {
         backward(net, run, b, s, tape, grad);
@@ -523,23 +549,24 @@ fn forward(net: &FlatLstm, run: &RunSpec, b: usize, s: usize, tape: &mut Tape) {
     }
 }
 
-/// The proportion loss of the learning-based model on the forward pass in `tape`; with `grad`,
-/// its gradient added to `tape.d_out` and `tape.d_seen`.
+/// The proportion loss of the learning-based model on the forward pass in `tape`, over the
+/// (time-major) rows `tape.rows`; with `grad`, its gradient added to `tape.d_out` and
+/// `tape.d_seen`.
 fn proportion_loss(
     bank: &PrimitiveBank,
     run: &RunSpec,
     o: usize,
-    rows: usize,
     tape: &mut Tape,
     grad: bool,
 ) -> f64 {
+    let rows = tape.rows.len();
     let (d, nd, np) = (run.dim, run.dim * run.horizon, bank.len());
     let wl = d + nd;
     // Proportions: softmax of the head's outputs after the plan.
     tape.weights.resize(rows * np, 0.0);
-    for r in 0..rows {
+    for (i, &r) in tape.rows.iter().enumerate() {
         let logits = &tape.out[r * o + nd..][..np];
-        let w = &mut tape.weights[r * np..][..np];
+        let w = &mut tape.weights[i * np..][..np];
         let max = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
         let mut z = 0.0;
         for (w, &l) in w.iter_mut().zip(logits) {
@@ -550,9 +577,9 @@ fn proportion_loss(
     }
     // The primitives' input: the state seen and the plan in absolute terms.
     tape.lower_in.resize(rows * wl, 0.0);
-    for r in 0..rows {
+    for (i, &r) in tape.rows.iter().enumerate() {
         let seen = &tape.seen[r * d..][..d];
-        let row = &mut tape.lower_in[r * wl..][..wl];
+        let row = &mut tape.lower_in[i * wl..][..wl];
         row[..d].copy_from_slice(seen);
         for j in 0..nd {
             let base = if run.residual { seen[j % d] } else { 0.0 };
@@ -586,11 +613,13 @@ fn proportion_loss(
                 }
             }
         }
-        for (l, y) in lhat.iter_mut().zip(&tape.yl[start * d..]) {
-            let e = *l - y;
-            sum += f64::from(e * e);
-            // From here on `lhat` holds the loss gradient at the weighted sum.
-            *l = scale * e;
+        for (l, &r) in lhat.chunks_mut(d).zip(&tape.rows[start..]) {
+            for (l, y) in l.iter_mut().zip(&tape.yl[r * d..][..d]) {
+                let e = *l - y;
+                sum += f64::from(e * e);
+                // From here on `lhat` holds the loss gradient at the weighted sum.
+                *l = scale * e;
+            }
         }
         if !grad {
             continue;
@@ -619,15 +648,15 @@ fn proportion_loss(
         }
     }
     if grad {
-        for r in 0..rows {
-            let w = &tape.weights[r * np..][..np];
-            let dw = &tape.d_weights[r * np..][..np];
+        for (i, &r) in tape.rows.iter().enumerate() {
+            let w = &tape.weights[i * np..][..np];
+            let dw = &tape.d_weights[i * np..][..np];
             let mean: f32 = w.iter().zip(dw).map(|(w, g)| w * g).sum();
             let d_logits = &mut tape.d_out[r * o + nd..][..np];
             for ((dl, w), g) in d_logits.iter_mut().zip(w).zip(dw) {
                 *dl += w * (g - mean);
             }
-            let dli = &tape.d_lower_in[r * wl..][..wl];
+            let dli = &tape.d_lower_in[i * wl..][..wl];
             let d_seen = &mut tape.d_seen[r * d..][..d];
             for j in 0..d {
                 d_seen[j] += dli[j];
@@ -793,5 +822,88 @@ impl Adam {
             *v = *v * Self::BETA2 + g * g * (1.0 - Self::BETA2);
             *p -= lr * (*m * factor) / (v.sqrt() + Self::EPSILON * bc2);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synthetic::RandomWeights;
+    use crate::train::nets::Init;
+
+    /// A strided proportion loss (which burn's reference does not have) against central
+    /// differences of the loss itself.
+    #[test]
+    fn the_gradient_of_a_strided_proportion_loss_matches_finite_differences() {
+        let (d, n, np, b, s) = (3, 2, 2, 2, 9);
+        let device = Device::flex();
+        let mut init = Init::new(9);
+        let prims: Vec<MlpNet> = (0..np)
+            .map(|_| MlpNet::new(&[d + n * d, 5, d], &mut init, &device))
+            .collect();
+        let bank = PrimitiveBank::new(&prims, Activation::Tanh).expect("bank");
+        let net = LstmNet::new(d, 4, 2, n * d + np, &mut init, &device);
+        let mut flat = FlatLstm::from_net(&net).expect("flat");
+        let mut random = RandomWeights::new(4);
+        let (x, yf, yl) = (
+            random.uniform(b * s * d, 1.0),
+            random.uniform(b * s * n * d, 0.3),
+            random.uniform(b * s * d, 0.5),
+        );
+        let batch = Batch {
+            x: &x,
+            yf: &yf,
+            yl: &yl,
+            windows: b,
+            steps: s,
+        };
+        let run = RunSpec {
+            dim: d,
+            horizon: n,
+            every: 3,
+            pull: 0.0,
+            residual: true,
+        };
+        let steps = Steps {
+            stride: 3,
+            offset: 1,
+        };
+        let mut tape = Tape::default();
+        let mut grad = vec![0.0; flat.params.len()];
+        loss(
+            &flat,
+            &run,
+            Some((&bank, steps)),
+            &batch,
+            &mut tape,
+            Some(&mut grad),
+        );
+        let scale = grad.iter().fold(0.0f32, |m, g| m.max(g.abs()));
+        let eps = 3e-3;
+        for k in (0..flat.params.len()).step_by(7) {
+            let p = flat.params[k];
+            flat.params[k] = p + eps;
+            let up = loss(&flat, &run, Some((&bank, steps)), &batch, &mut tape, None);
+            flat.params[k] = p - eps;
+            let down = loss(&flat, &run, Some((&bank, steps)), &batch, &mut tape, None);
+            flat.params[k] = p;
+            let numeric = (up - down) / (2.0 * f64::from(eps));
+            assert!(
+                (numeric - f64::from(grad[k])).abs() <= 0.02 * f64::from(scale),
+                "parameter {k}: {} against finite differences {numeric} (largest {scale})",
+                grad[k]
+            );
+        }
+        // Other steps give another loss: the stride does select.
+        let all = loss(
+            &flat,
+            &run,
+            Some((&bank, Steps::ALL)),
+            &batch,
+            &mut tape,
+            None,
+        );
+        let some = loss(&flat, &run, Some((&bank, steps)), &batch, &mut tape, None);
+        assert!((all - some).abs() > 1e-6, "{all} vs {some}");
     }
 }

@@ -136,6 +136,10 @@ pub struct TrainConfig {
     /// Primitives the learning-based model's proportion head weighs, evenly spread over the
     /// primitive table (the paper used 30 of 50). 0: all of them.
     pub learning_primitives: usize,
+    /// The learning-based model's proportion loss (the weighted primitives against the
+    /// leader) scores every this many model steps of a window, from an offset drawn per
+    /// batch (validation: from step 0); its plan loss scores every step. 1: every step.
+    pub proportion_stride: usize,
     /// Seed of every random choice (initialisation, shuffles, noise, segments).
     pub seed: u64,
 }
@@ -262,6 +266,7 @@ impl TrainConfig {
             // The paper weighs 30 of its 50 primitives in the learning-based model: 50 were
             // more than its upper layer could learn.
             learning_primitives: 30,
+            proportion_stride: 1,
             seed: 0,
         }
     }
@@ -346,6 +351,7 @@ impl TrainConfig {
             ("batch_size", self.batch_size),
             ("batches_per_epoch", self.batches_per_epoch),
             ("max_epochs", self.max_epochs),
+            ("proportion_stride", self.proportion_stride),
         ];
         for (field, v) in positive {
             if v == 0 {

@@ -2,13 +2,14 @@
 //! head): whole-window batches of the prepared episodes with input noise, gradients by
 //! [`super::bptt`], Adam, and the weight average of [`TrainConfig::weight_average_batches`].
 
-use super::bptt::{self, Adam, Batch, FlatLstm, PrimitiveBank, RunSpec, Tape};
+use super::bptt::{self, Adam, Batch, FlatLstm, PrimitiveBank, RunSpec, Steps, Tape};
 use super::config::TrainConfig;
 use super::fit::{Learner, NoiseRng};
 use super::nets::LstmNet;
 use crate::error::LearnError;
 use crate::prepare::{Prepared, SampleAt};
 use burn::tensor::Device;
+use rand_core::Rng;
 
 /// An upper LSTM in training (see the module doc).
 pub struct UpperLearner<'a> {
@@ -63,10 +64,20 @@ fn batch_loss(
     bank: Option<&PrimitiveBank>,
     net: &FlatLstm,
     at: &[SampleAt],
-    rng: Option<&mut NoiseRng>,
+    mut rng: Option<&mut NoiseRng>,
     (tape, buffers): (&mut Tape, &mut Buffers),
     grad: Option<&mut [f32]>,
 ) -> f64 {
+    let steps = match rng.as_deref_mut() {
+        Some(rng) if cfg.proportion_stride > 1 => Steps {
+            stride: cfg.proportion_stride,
+            offset: (rng.next_u64() % cfg.proportion_stride as u64) as usize,
+        },
+        _ => Steps {
+            stride: cfg.proportion_stride.max(1),
+            offset: 0,
+        },
+    };
     let (x, yf, yl) = buffers;
     data.window_batch(at, x, yf, yl);
     let d = data.dim;
@@ -79,6 +90,7 @@ fn batch_loss(
         windows: at.len(),
         steps: data.sequence_length,
     };
+    let bank = bank.map(|b| (b, steps));
     bptt::loss(net, &run_spec(data, cfg), bank, &batch, tape, grad)
 }
 
