@@ -68,8 +68,10 @@ fn batch_loss(
     (tape, buffers): (&mut Tape, &mut Buffers),
     grad: Option<&mut [f32]>,
 ) -> f64 {
+    // The offset is drawn only where there is a proportion loss to stride, so the plain
+    // upper LSTM's noise is the same at every stride.
     let steps = match rng.as_deref_mut() {
-        Some(rng) if cfg.proportion_stride > 1 => Steps {
+        Some(rng) if cfg.proportion_stride > 1 && bank.is_some() => Steps {
             stride: cfg.proportion_stride,
             offset: (rng.next_u64() % cfg.proportion_stride as u64) as usize,
         },
@@ -292,5 +294,39 @@ mod tests {
                 assert_close(&what, got, want, &grad, &want_grad);
             }
         }
+    }
+
+    #[test]
+    fn the_proportion_stride_leaves_the_plain_upper_lstm_alone() {
+        use rand_core::SeedableRng;
+        let data = crate::synthetic::demonstrations(4, 700);
+        let roles = crate::roles::assign(&data, "", &[]).expect("roles");
+        let device = Device::flex().autodiff();
+        let trained = |stride: usize| {
+            let cfg = TrainConfig {
+                horizon: 2,
+                proportion_stride: stride,
+                ..TrainConfig::quick()
+            };
+            let prepared = prepare(&data, &roles, &prepare_config(&cfg, 20)).expect("prepares");
+            let net = LstmNet::new(
+                prepared.dim,
+                6,
+                2,
+                prepared.dim * prepared.horizon,
+                &mut Init::new(5),
+                &device,
+            );
+            let mut learner =
+                UpperLearner::new(&net, &prepared, &cfg, None, &device).expect("learner");
+            let mut rng = NoiseRng::seed_from_u64(3);
+            for _ in 0..3 {
+                learner
+                    .step(&prepared.windows.0[..2], &mut rng)
+                    .expect("steps");
+            }
+            learner.net.params.clone()
+        };
+        assert_eq!(trained(1), trained(4));
     }
 }
