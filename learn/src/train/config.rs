@@ -311,6 +311,13 @@ impl TrainConfig {
             // 2, 20 and 20 of 20 baseline trials. Three runs, the best-scored kept: about
             // 5 min more per task on two cores (the quick upper LSTM trains in ~2.5 min).
             upper_restarts: 3,
+            // The proportion loss on every 4th step (offset drawn per batch): the 30 frozen
+            // primitives are most of a learning-based batch. Learning-based planner on the
+            // tuning dataset (seed 2, trials 5000–5009, of 10), every step against 1 in 4:
+            // two-object training seed 4: 3 and 1, seed 5: 0 and 4; right-to-left seed 4: 10
+            // and 10. Its training time: two-object 417–533 s against 118–138 s, right-to-left
+            // 151 s against 65 s (two trainings at once on 2 Zen 4 cores).
+            proportion_stride: 4,
             validation_batches: 4,
             ..Self::paper()
         }

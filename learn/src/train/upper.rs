@@ -233,6 +233,8 @@ mod tests {
                 rollout_pull: pull,
                 residual,
                 activation,
+                // burn's reference scores every step.
+                proportion_stride: 1,
                 ..TrainConfig::quick()
             };
             let what = format!("every {every}, pull {pull}, residual {residual}");
