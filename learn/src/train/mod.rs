@@ -1,5 +1,7 @@
-//! Training of every network of the hierarchical proportion models with burn (flex CPU backend),
-//! and export to a model directory the planners load.
+//! Training of every network of the hierarchical proportion models, and export to a model
+//! directory the planners load. The MLPs train with burn (flex CPU backend, autodiff, Adam);
+//! the upper LSTMs with the same Adam on gradients written by hand ([`bptt`], checked against
+//! burn's autodiff in [`reference`]), several times faster over their long sequential windows.
 //!
 //! Data roles ([`crate::roles`]): the target task's episodes train the upper LSTM, the
 //! baseline's lower MLP and the learning-based upper LSTM; the primitive tasks' episodes are cut
