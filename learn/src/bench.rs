@@ -30,40 +30,82 @@ fn fma_loop(iters: usize) -> usize {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: `detect` returned Avx2Fma, so the CPU has AVX2 and FMA.
         Isa::Avx2Fma => unsafe { fma_loop_avx2(iters) },
-        _ => fma_loop_generic::<8, 4>(iters, |a, b, c| a * b + c),
+        _ => fma_loop_portable(iters),
     }
 }
 
+// The probes are written with the FMA instructions themselves, not left to the
+// auto-vectoriser: a loop it does not vectorise (or an `f32::mul_add` that becomes a libm
+// `fmaf` call) runs 100× below the hardware, which is how an earlier probe printed 0.3 GFMA/s
+// on an AVX-512 Xeon. Every chain is `v = v·m + c` with m = 0.999999 and c = 1e-7, which
+// settles at c / (1 − m) = 0.1: the values stay normal (no subnormal assists) at any length.
+
+/// 12 independent chains of 16-lane FMAs.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx2,fma")]
+#[target_feature(enable = "avx512f")]
 unsafe fn fma_loop_avx512(iters: usize) -> usize {
-    fma_loop_generic::<12, 16>(iters, |a, b, c| a.mul_add(b, c))
+    use std::arch::x86_64::*;
+    const CHAINS: usize = 12;
+    let m = _mm512_set1_ps(black_box(0.999_999));
+    let c = _mm512_set1_ps(black_box(1e-7));
+    let mut acc: [__m512; CHAINS] = [_mm512_set1_ps(1.0); CHAINS];
+    for _ in 0..iters {
+        for a in acc.iter_mut() {
+            *a = _mm512_fmadd_ps(*a, m, c);
+        }
+    }
+    let mut total = _mm512_setzero_ps();
+    for a in acc {
+        total = _mm512_add_ps(total, a);
+    }
+    black_box(_mm512_reduce_add_ps(total));
+    CHAINS * 16
 }
 
+/// 12 independent chains of 8-lane FMAs.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn fma_loop_avx2(iters: usize) -> usize {
-    fma_loop_generic::<12, 8>(iters, |a, b, c| a.mul_add(b, c))
-}
-
-/// `A` independent accumulators of `L` lanes: returns FMAs per iteration.
-#[inline(always)]
-fn fma_loop_generic<const A: usize, const L: usize>(
-    iters: usize,
-    fma: impl Fn(f32, f32, f32) -> f32,
-) -> usize {
-    let mut acc = [[1.0f32; L]; A];
-    let m = black_box([0.999_999f32; L]);
-    let c = black_box([1e-7f32; L]);
+    use std::arch::x86_64::*;
+    const CHAINS: usize = 12;
+    let m = _mm256_set1_ps(black_box(0.999_999));
+    let c = _mm256_set1_ps(black_box(1e-7));
+    let mut acc: [__m256; CHAINS] = [_mm256_set1_ps(1.0); CHAINS];
     for _ in 0..iters {
         for a in acc.iter_mut() {
-            for l in 0..L {
-                a[l] = fma(a[l], m[l], c[l]);
-            }
+            *a = _mm256_fmadd_ps(*a, m, c);
+        }
+    }
+    let mut sink = [0f32; 8];
+    let mut total = _mm256_setzero_ps();
+    for a in acc {
+        total = _mm256_add_ps(total, a);
+    }
+    // SAFETY: `sink` holds 8 f32.
+    unsafe { _mm256_storeu_ps(sink.as_mut_ptr(), total) };
+    black_box(sink);
+    CHAINS * 8
+}
+
+/// 8 independent scalar chains (multiply and add; no FMA assumed).
+fn fma_loop_portable(iters: usize) -> usize {
+    let mut acc = [1.0f32; 8];
+    let (m, c) = (black_box(0.999_999f32), black_box(1e-7f32));
+    for _ in 0..iters {
+        for a in acc.iter_mut() {
+            *a = *a * m + c;
         }
     }
     black_box(acc);
-    A * L
+    8
+}
+
+/// The cores' nominal clock in Hz (Linux `/proc/cpuinfo`, first `cpu MHz`), if known.
+pub fn nominal_clock_hz() -> Option<f64> {
+    let info = std::fs::read_to_string("/proc/cpuinfo").ok()?;
+    let line = info.lines().find(|l| l.starts_with("cpu MHz"))?;
+    let mhz: f64 = line.split_once(':')?.1.trim().parse().ok()?;
+    (mhz > 0.0).then_some(mhz * 1e6)
 }
 
 /// Peak single-core int16×int16→int32 multiply-accumulates per second, as the integer kernel

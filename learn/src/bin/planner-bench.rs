@@ -232,6 +232,21 @@ fn main() {
         peaks.fma / 1e9,
         peaks.int_mac / 1e9
     );
+    // The probe checked against the hardware: a core with one or two FMA units does 8–32
+    // f32 FMAs per cycle with AVX2 or AVX-512 (turbo clocks run above the nominal one).
+    if let Some(hz) = learn::bench::nominal_clock_hz() {
+        let per_cycle = peaks.fma / hz;
+        println!(
+            "  = {per_cycle:.1} f32 FMA per cycle at the nominal {:.2} GHz",
+            hz / 1e9
+        );
+        if matches!(Isa::detect(), Isa::Avx512 | Isa::Avx2Fma) && per_cycle < 4.0 {
+            println!(
+                "  WARNING: far below what the CPU can do (8-32 per cycle): the f32 ratios to \
+                 that peak below are not meaningful"
+            );
+        }
+    }
     println!(
         "paper sizes: J={} n={} P={} upper LSTM {}x{}, lower MLP {}x{}, L-to-F {}x{}, {} samples",
         s.joints,

@@ -40,7 +40,7 @@ impl WeightAverage {
         }
         let mut read = Read(Vec::new());
         model.visit(&mut read);
-        let fresh = 1.0 / (self.updates + 1).min(self.batches) as f32;
+        let fresh = fresh_weight(self.updates, self.batches);
         if self.values.len() != read.0.len() {
             self.values = read.0;
         } else {
@@ -62,6 +62,13 @@ impl WeightAverage {
             next: 0,
         })
     }
+}
+
+/// The weight of the newest value at the `updates`-th update (from 0) of an average over about
+/// `batches` batches: `max(1/(updates+1), 1/batches)`, a plain mean while fewer than `batches`
+/// updates were made, so the start-up weights fade as fast as possible.
+pub fn fresh_weight(updates: usize, batches: usize) -> f32 {
+    1.0 / (updates + 1).min(batches.max(1)) as f32
 }
 
 /// Collects every float parameter, flattened and detached.

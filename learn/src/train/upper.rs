@@ -130,7 +130,7 @@ impl Learner for UpperLearner<'_> {
             let span = self.cfg.weight_average_batches;
             if span > 0 {
                 let (avg, updates) = &mut self.average;
-                let fresh = 1.0 / (*updates + 1).min(span) as f32;
+                let fresh = super::average::fresh_weight(*updates, span);
                 if avg.len() == self.net.params.len() {
                     for (a, p) in avg.iter_mut().zip(&self.net.params) {
                         *a = *a * (1.0 - fresh) + p * fresh;
