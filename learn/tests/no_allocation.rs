@@ -78,10 +78,21 @@ fn no_planner_allocates_per_update() {
                 .expect("valid"),
         ),
         Box::new(
-            rw.playback(&s, &traj, OutputLimits::unbounded(d), cfg)
+            rw.playback(&s, &traj, OutputLimits::unbounded(d), cfg.clone())
                 .expect("valid"),
         ),
     ];
+    // With a helper thread on a second core (its hand-offs on this thread; the worker runs
+    // the same kernels as this thread does).
+    let helper_cfg = SamplingConfig {
+        samples_per_primitive: 40,
+        ..cfg.clone()
+    };
+    planners.push(Box::new(
+        rw.sampling(&s, OutputLimits::unbounded(d), helper_cfg)
+            .expect("valid")
+            .with_helper(),
+    ));
     // The reduced-precision primitive banks run other kernels: they must not allocate either.
     // (Bf16 and Int8 keep an f32 L-to-F; Int8Int16 runs the L-to-F on the integer kernel too.)
     // The integer kernel quantises activations into buffers sized at construction, for the

@@ -301,3 +301,44 @@ fn reduced_precision_banks_give_finite_in_limit_commands() {
         }
     }
 }
+
+#[test]
+fn a_helper_thread_gives_bit_identical_commands() {
+    use learn::kernels::Precision;
+    // Odd counts: 13 primitives (7 here, 6 on the helper), 221 L-to-F rows (64 here).
+    let s = Sizes {
+        primitives: 13,
+        ..Sizes::tiny()
+    };
+    let d = s.dim();
+    let limits = OutputLimits::unbounded(d);
+    let traj: Vec<f32> = (0..30 * d).map(|k| (k as f32 * 0.05).cos()).collect();
+    for precision in [Precision::F32, Precision::Int8Int16] {
+        for playback in [false, true] {
+            let build = || {
+                let mut rw = RandomWeights::new(21);
+                let cfg = SamplingConfig {
+                    seed: 4,
+                    samples_per_primitive: 17,
+                    primitive_precision: precision,
+                    l_to_f_precision: precision,
+                    ..SamplingConfig::default()
+                };
+                if playback {
+                    rw.playback(&s, &traj, limits.clone(), cfg).expect("valid")
+                } else {
+                    rw.sampling(&s, limits.clone(), cfg).expect("valid")
+                }
+            };
+            let one = run(Box::new(build()), 25);
+            let helped = build().with_helper();
+            let copy = helped.clone();
+            assert_eq!(
+                run(Box::new(helped), 25),
+                one,
+                "{precision:?}, playback {playback}"
+            );
+            assert_eq!(run(Box::new(copy), 25), one, "a clone's own helper");
+        }
+    }
+}

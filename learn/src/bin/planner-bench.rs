@@ -7,7 +7,11 @@
 //! computed in integers (`i8i16`). For the MC-MPC planners the median time of every phase of
 //! the update is printed next to that phase's own bound.
 //!
+//! Rows `+h` run the MC-MPC planner with its helper thread on a second core
+//! (`SamplingPlanner::with_helper`); their roofline bound is still one core's.
+//!
 //! Run: `taskset -c 1 cargo run --release -p hpm-learn --no-default-features --bin planner-bench`
+//! (`taskset -c 0,1` for the `+h` rows to get their second core)
 //! (`HPM_ISA=portable|avx2|avx512` forces a kernel; `--updates N` sets the sample count).
 
 use learn::bench::{median_p99, peak_fma_per_second, peak_int_mac_per_second, read_bandwidth};
@@ -213,9 +217,20 @@ fn main() {
                 label,
                 bank,
                 l_to_f: Some(l_to_f),
-                subject: Subject::MonteCarlo(Box::new(planner)),
-                phases,
+                subject: Subject::MonteCarlo(Box::new(planner.clone())),
+                phases: phases.clone(),
             });
+            // The same planner with a helper thread on a second core (full and integer
+            // precision only).
+            if bank == l_to_f {
+                cases.push(Case {
+                    label: if playback { "playback+h" } else { "sampling+h" },
+                    bank,
+                    l_to_f: Some(l_to_f),
+                    subject: Subject::MonteCarlo(Box::new(planner.with_helper())),
+                    phases,
+                });
+            }
         }
     }
 

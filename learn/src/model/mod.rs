@@ -428,7 +428,8 @@ impl Model {
                     config.clone(),
                 )?
                 .with_residual(residual, lower)
-                .with_residual_l_to_f(self.manifest.residual_l_to_f),
+                .with_residual_l_to_f(self.manifest.residual_l_to_f)
+                .with_helper_if(config.helper_thread),
             ),
             PlannerKind::Replay => {
                 let rows = self.playback_leader().ok_or(LearnError::Config {
@@ -468,7 +469,8 @@ impl Model {
                         config.clone(),
                     )?
                     .with_residual(residual, lower)
-                    .with_residual_l_to_f(self.manifest.residual_l_to_f),
+                    .with_residual_l_to_f(self.manifest.residual_l_to_f)
+                    .with_helper_if(config.helper_thread),
                 )
             }
         })

@@ -35,6 +35,12 @@ pub struct SamplingConfig {
     /// Storage and compute precision of the L-to-F MLP run over all `P·S` samples: `f32`
     /// (default, equal to burn) or any of the primitive bank's precisions.
     pub l_to_f_precision: Precision,
+    /// Run the second half of the primitive bank and of the L-to-F batch on a persistent
+    /// helper thread (a second core): the same commands, bit for bit, in less time
+    /// (`planner-bench`'s `+h` rows). Off by default; `hpm run` turns it on where the machine
+    /// has a core for it besides the servo cycle and the planner.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub helper_thread: bool,
 }
 
 impl Default for SamplingConfig {
@@ -60,6 +66,7 @@ impl Default for SamplingConfig {
             seed: 0,
             primitive_precision: Precision::F32,
             l_to_f_precision: Precision::F32,
+            helper_thread: false,
         }
     }
 }

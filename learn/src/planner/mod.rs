@@ -9,6 +9,7 @@
 pub mod baseline;
 pub mod config;
 pub mod guard;
+mod helper;
 pub mod learning;
 pub mod replay;
 pub mod sampling;

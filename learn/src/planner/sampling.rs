@@ -10,6 +10,7 @@
 use super::baseline::{expect, upper_horizon};
 use super::config::SamplingConfig;
 use super::guard::{OutputGuard, OutputLimits, PlannerStats};
+use super::helper::{Helper, ROW_ALIGN};
 use super::weighting::{weigh_samples, WeightOutcome};
 use super::{Planner, Proportions};
 use crate::error::{LearnError, PlanError};
@@ -76,6 +77,8 @@ pub struct SamplingPlanner {
     residual: bool,
     lower_target: LowerTarget,
     residual_l_to_f: bool,
+    /// A second core's worker ([`Self::with_helper`]).
+    helper: Option<Helper>,
 }
 
 impl SamplingPlanner {
@@ -192,11 +195,41 @@ impl SamplingPlanner {
             residual: false,
             lower_target: LowerTarget::Leader,
             residual_l_to_f: false,
+            helper: None,
             primitives,
             l_to_f,
             norm,
             config,
         })
+    }
+
+    /// The same planner with a persistent worker thread on a second core: the second half of
+    /// the primitive bank and of the L-to-F batch run there while this thread runs the first
+    /// halves. The commands are bit-identical to one thread's.
+    pub fn with_helper(mut self) -> Self {
+        let p = self.primitives.len();
+        if p >= 2 {
+            let d = self.norm.dim();
+            let n = p * self.config.samples_per_primitive;
+            let half = self.primitives[p - p / 2..].to_vec();
+            self.helper = Some(Helper::spawn(
+                half,
+                self.l_to_f.clone(),
+                d,
+                self.lower_in.len(),
+                n,
+            ));
+        }
+        self
+    }
+
+    /// [`Self::with_helper`] if `helper`.
+    pub fn with_helper_if(self, helper: bool) -> Self {
+        if helper {
+            self.with_helper()
+        } else {
+            self
+        }
     }
 
     /// Residual networks (see [`crate::model::Manifest::residual`] and
@@ -297,14 +330,23 @@ impl Planner for SamplingPlanner {
         self.plan();
         let t1 = Instant::now();
 
-        // 1. Each primitive once.
-        for (mlp, out) in self
-            .primitives
+        // 1. Each primitive once (the second half on the helper, if there is one).
+        let p = self.primitives.len();
+        let here = p - self.helper.as_ref().map_or(0, Helper::primitives);
+        if let Some(h) = &self.helper {
+            h.start_primitives(&self.lower_in);
+        }
+        for (mlp, out) in self.primitives[..here]
             .iter_mut()
             .zip(self.prim_out.chunks_exact_mut(d))
         {
             mlp.forward(&self.lower_in, 1, out);
-            let (f, plan) = self.lower_in.split_at(d);
+        }
+        if let Some(h) = &self.helper {
+            h.finish_primitives(&mut self.prim_out[here * d..]);
+        }
+        let (f, plan) = self.lower_in.split_at(d);
+        for out in self.prim_out.chunks_exact_mut(d) {
             self.lower_target.to_leader(out, f, &plan[..d]);
         }
 
@@ -331,9 +373,26 @@ impl Planner for SamplingPlanner {
                 row[d..].copy_from_slice(sample);
             }
         }
-        let n = self.primitives.len() * s_per;
+        let n = p * s_per;
         let t3 = Instant::now();
-        self.l_to_f.forward(&self.ltof_in, n, &mut self.ltof_out);
+        // The helper's rows start on a multiple of `ROW_ALIGN`, so every row sits in the same
+        // kernel row block as on one thread.
+        // This thread starts at once and takes the larger part.
+        let mine = match &self.helper {
+            Some(_) => ((n / 2).div_ceil(ROW_ALIGN) * ROW_ALIGN).min(n),
+            None => n,
+        };
+        if let Some(h) = self.helper.as_ref().filter(|_| mine < n) {
+            h.start_l_to_f(&self.ltof_in[mine * 2 * d..n * 2 * d]);
+        }
+        self.l_to_f.forward(
+            &self.ltof_in[..mine * 2 * d],
+            mine,
+            &mut self.ltof_out[..mine * d],
+        );
+        if let Some(h) = self.helper.as_ref().filter(|_| mine < n) {
+            h.finish_l_to_f(&mut self.ltof_out[mine * d..n * d]);
+        }
         if self.residual_l_to_f {
             super::add_state(&mut self.ltof_out[..n * d], &self.lower_in[..d]);
         }

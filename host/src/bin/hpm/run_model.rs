@@ -127,7 +127,11 @@ async fn drive(
         links.shutdown().await;
         return Err(e).context("connecting to the boards");
     }
-    let planner = match model.planner(kind, &args.sampling.config()?, None) {
+    let mut sampling = args.sampling.config()?;
+    // A core each for the servo cycle, the planner and the MC-MPC helper thread.
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    sampling.helper_thread |= cores >= 3;
+    let planner = match model.planner(kind, &sampling, None) {
         Ok(p) => p,
         Err(e) => {
             links.shutdown().await;
