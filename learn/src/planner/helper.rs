@@ -130,11 +130,17 @@ impl Helper {
                 spin();
                 slot = lock(&self.shared);
             } else {
+                // A worker that panicked in a kernel never reports back: do not wait for it.
+                assert!(
+                    !self.thread.as_ref().is_some_and(JoinHandle::is_finished),
+                    "MC-MPC helper thread stopped"
+                );
                 slot = self
                     .shared
                     .changed
-                    .wait(slot)
-                    .expect("MC-MPC helper thread panicked");
+                    .wait_timeout(slot, Duration::from_millis(10))
+                    .expect("MC-MPC helper thread panicked")
+                    .0;
             }
         }
         slot
