@@ -331,4 +331,39 @@ mod tests {
         };
         assert_eq!(trained(1), trained(4));
     }
+
+    #[test]
+    fn the_kept_weights_are_the_running_average_of_the_steps() {
+        use rand_core::SeedableRng;
+        let data = crate::synthetic::demonstrations(4, 700);
+        let roles = crate::roles::assign(&data, "", &[]).expect("roles");
+        let device = Device::flex().autodiff();
+        let cfg = TrainConfig {
+            horizon: 2,
+            weight_average_batches: 2,
+            ..TrainConfig::quick()
+        };
+        let prepared = prepare(&data, &roles, &prepare_config(&cfg, 20)).expect("prepares");
+        let (d, n) = (prepared.dim, prepared.horizon);
+        let net = LstmNet::new(d, 6, 2, n * d, &mut Init::new(5), &device);
+        let mut learner = UpperLearner::new(&net, &prepared, &cfg, None, &device).expect("learner");
+        let mut rng = NoiseRng::seed_from_u64(3);
+        let mut seen = Vec::new();
+        for _ in 0..3 {
+            learner
+                .step(&prepared.windows.0[..2], &mut rng)
+                .expect("steps");
+            seen.push(learner.net.params.clone());
+        }
+        // Weights 1, then 1/2, then 1/2 (the span): ((p1 + p2) / 2 + p3) / 2.
+        let kept = FlatLstm::from_net(&learner.model()).expect("flat");
+        for (k, got) in kept.params.iter().enumerate() {
+            let want = ((seen[0][k] + seen[1][k]) / 2.0 + seen[2][k]) / 2.0;
+            assert!(
+                (got - want).abs() <= 1e-6 * want.abs().max(1.0),
+                "weight {k}: {got} vs {want}"
+            );
+        }
+        assert_ne!(kept.params, seen[2], "the average is not the last step");
+    }
 }
