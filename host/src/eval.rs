@@ -42,6 +42,9 @@ pub struct EvalConfig {
     pub ideal_current_loop: bool,
     /// Record every trial (virtual leader, follower, commands) into this dataset folder.
     pub record: Option<PathBuf>,
+    /// Trials run at once (each on its own rig; the same results as one at a time, which is
+    /// what recording needs: with `record`, more than 1 is refused).
+    pub jobs: usize,
 }
 
 /// One trial's result.
@@ -140,6 +143,14 @@ pub enum EvalError {
         /// What was wrong.
         source: learn::LearnError,
     },
+    /// Trials in parallel cannot be recorded into one dataset.
+    #[error("--jobs {jobs} cannot record trials (--record {dir}): record with --jobs 1")]
+    JobsWithRecord {
+        /// Trials asked to run at once.
+        jobs: usize,
+        /// Dataset folder.
+        dir: String,
+    },
     /// Recording a trial failed.
     #[error("recording trials into {dir}: {source}")]
     Record {
@@ -215,41 +226,43 @@ pub async fn evaluate(
         }
         None => None,
     };
+    let jobs = config.jobs.max(1);
+    if let (true, Some(dir)) = (jobs > 1, &config.record) {
+        return Err(EvalError::JobsWithRecord {
+            jobs,
+            dir: dir.display().to_string(),
+        });
+    }
     let mut results = Vec::with_capacity(config.trials);
     let mut trace = ProportionTrace::new();
-    let mut rig_text = String::new();
-    for index in 0..config.trials {
-        let seed = config.seed.wrapping_add(index as u64);
-        let options = RigOptions {
-            seed,
-            clock: Clock::Lockstep,
-            ideal_current_loop: config.ideal_current_loop,
-            operator: false,
-            ..RigOptions::default()
-        };
-        rig_text = options.describe();
-        let mut sampling = config.sampling.clone();
-        sampling.seed = sampling.seed.wrapping_add(seed);
-        let planner = model
-            .planner(config.planner, &sampling, None)
-            .map_err(|source| EvalError::Model {
-                model: model.dir().display().to_string(),
-                source,
-            })?;
-        let keep_trace = index == 0;
-        let result = trial(
-            config,
-            &task,
-            model,
-            planner,
-            options,
-            index,
-            writer.as_mut(),
-            keep_trace.then_some(&mut trace),
-        )
-        .await?;
-        on_trial(&result);
-        results.push(result);
+    // As reports have always said it: the last trial's rig.
+    let rig_text = match config.trials {
+        0 => String::new(),
+        n => rig_options(config, config.seed.wrapping_add(n as u64 - 1)).describe(),
+    };
+    if jobs == 1 {
+        for index in 0..config.trials {
+            let (result, t) = seeded_trial(config, &task, model, index, writer.as_mut()).await?;
+            if index == 0 {
+                trace = t;
+            }
+            on_trial(&result);
+            results.push(result);
+        }
+    } else {
+        // In order, `jobs` at a time: trial i + jobs starts when trial i has ended.
+        use futures_util::stream::StreamExt;
+        let mut runs = futures_util::stream::iter(0..config.trials)
+            .map(|i| seeded_trial(config, &task, model, i, None))
+            .buffered(jobs);
+        while let Some(run) = runs.next().await {
+            let (result, t) = run?;
+            if result.index == 0 {
+                trace = t;
+            }
+            on_trial(&result);
+            results.push(result);
+        }
     }
     let successes = results.iter().filter(|r| r.success).count();
     let n = results.len();
@@ -276,6 +289,51 @@ pub async fn evaluate(
         },
         trace,
     ))
+}
+
+/// Trial `index` on its own rig and planner, seeded by its index; the first one also returns
+/// its proportions over time.
+async fn seeded_trial(
+    config: &EvalConfig,
+    task: &Task,
+    model: &Model,
+    index: usize,
+    writer: Option<&mut DatasetWriter>,
+) -> Result<(TrialResult, ProportionTrace), EvalError> {
+    let options = rig_options(config, config.seed.wrapping_add(index as u64));
+    let mut sampling = config.sampling.clone();
+    sampling.seed = sampling.seed.wrapping_add(options.seed);
+    let planner = model
+        .planner(config.planner, &sampling, None)
+        .map_err(|source| EvalError::Model {
+            model: model.dir().display().to_string(),
+            source,
+        })?;
+    let mut trace = ProportionTrace::new();
+    let keep_trace = index == 0;
+    let result = trial(
+        config,
+        task,
+        model,
+        planner,
+        options,
+        index,
+        writer,
+        keep_trace.then_some(&mut trace),
+    )
+    .await?;
+    Ok((result, trace))
+}
+
+/// The rig of trial seed `seed`.
+fn rig_options(config: &EvalConfig, seed: u64) -> RigOptions {
+    RigOptions {
+        seed,
+        clock: Clock::Lockstep,
+        ideal_current_loop: config.ideal_current_loop,
+        operator: false,
+        ..RigOptions::default()
+    }
 }
 
 #[allow(clippy::too_many_arguments)]

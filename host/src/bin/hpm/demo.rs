@@ -277,6 +277,8 @@ pub async fn run(args: DemoArgs) -> Result<()> {
                 sampling: learn::planner::SamplingConfig::default(),
                 hold: host::command_ramp::Hold::Step,
                 bar: jobs == 1,
+                // The demo records every trial and already runs `jobs` cells at once.
+                jobs: 1,
             };
             let name = if several {
                 format!("{task}-{planner}-{tag}.json")

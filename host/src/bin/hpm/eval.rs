@@ -42,6 +42,10 @@ pub(crate) struct EvalArgs {
     /// Also record every trial into this dataset folder (plot them with `hpm plot`).
     #[arg(long)]
     record: Option<PathBuf>,
+    /// Trials run at once, each on its own emulated rig (results identical to one at a
+    /// time; not with --record).
+    #[arg(long, default_value_t = 1, value_parser = host::setup::count)]
+    jobs: usize,
     #[command(flatten)]
     sampling: crate::run_model::SamplingArgs,
     /// How the virtual leader moves between model updates: `step` (the prediction at
@@ -67,6 +71,7 @@ impl EvalArgs {
             sampling: self.sampling.config()?,
             hold: self.hold,
             bar: true,
+            jobs: self.jobs,
         };
         Ok((job, self.out))
     }
@@ -88,6 +93,8 @@ pub(crate) struct EvalJob {
     pub(crate) hold: host::command_ramp::Hold,
     /// Show a progress bar (off while several evaluations share the terminal).
     pub(crate) bar: bool,
+    /// Trials run at once.
+    pub(crate) jobs: usize,
 }
 
 #[cfg(feature = "rig")]
@@ -121,6 +128,7 @@ pub(crate) async fn eval(
         seed: job.seed,
         ideal_current_loop: job.ideal_current_loop,
         record: job.record.clone(),
+        jobs: job.jobs,
     };
     let bar = if job.bar {
         ProgressBar::new(job.trials as u64)

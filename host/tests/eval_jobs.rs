@@ -1,0 +1,78 @@
+//! `hpm eval --jobs`: trials run several at once give the same trials as one at a time, field
+//! for field (but the planner's timing), and recording is refused with them.
+
+mod common;
+
+use common::cli::{hpm, text};
+use serde_json::Value;
+
+const MODEL: &str = "docs/demo-report/models/validation-right-to-left";
+
+/// The report's trials without the fields that time the planner.
+fn trials(report: &std::path::Path) -> Vec<Value> {
+    let v: Value =
+        serde_json::from_str(&std::fs::read_to_string(report).expect("a report")).expect("JSON");
+    v["results"]
+        .as_array()
+        .expect("results")
+        .iter()
+        .map(|r| {
+            let mut r = r.clone();
+            let o = r.as_object_mut().expect("a trial object");
+            o.remove("plan_mean_us");
+            o.remove("plan_max_us");
+            r
+        })
+        .collect()
+}
+
+#[test]
+fn trials_at_once_are_the_trials_one_at_a_time() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut got = Vec::new();
+    for jobs in ["1", "3"] {
+        let report = dir.path().join(format!("jobs-{jobs}.json"));
+        let out = hpm(&[
+            "eval",
+            "--task",
+            "tasks/validation-right-to-left.toml",
+            "--model",
+            MODEL,
+            "--planner",
+            "baseline",
+            "--trials",
+            "3",
+            "--seed",
+            "7",
+            "--ideal-current-loop",
+            "--jobs",
+            jobs,
+            "--out",
+            report.to_str().unwrap(),
+        ]);
+        assert!(out.status.success(), "jobs {jobs}: {}", text(&out));
+        got.push(trials(&report));
+    }
+    assert_eq!(got[0].len(), 3);
+    assert_eq!(got[0], got[1], "--jobs 3 changed a trial");
+}
+
+#[test]
+fn trials_at_once_are_not_recorded() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = hpm(&[
+        "eval",
+        "--task",
+        "tasks/validation-right-to-left.toml",
+        "--model",
+        MODEL,
+        "--trials",
+        "2",
+        "--jobs",
+        "2",
+        "--record",
+        dir.path().join("trials").to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    assert!(text(&out).contains("--record"), "{}", text(&out));
+}
