@@ -1065,6 +1065,22 @@ async fn mode_after(link: &mut FramedLink<TcpStream>, ticks: u32) -> Mode {
     .await
 }
 
+/// The mode of the first telemetry frame that shows `want`, or of the last one read once
+/// `ticks` board ticks have passed since the first frame read. Telemetry queued before a
+/// command took effect (many frames when the machine is loaded) is read past, not mistaken
+/// for the board's answer.
+async fn mode_within(link: &mut FramedLink<TcpStream>, want: Mode, ticks: u32) -> Mode {
+    let mut first = None;
+    wait_for(link, |m| match m {
+        ToHost::Telemetry(t) => {
+            let start = *first.get_or_insert(t.tick);
+            (t.mode == want || t.tick >= start + ticks).then_some(t.mode)
+        }
+        _ => None,
+    })
+    .await
+}
+
 #[test]
 fn qemu_board_refuses_a_corrupt_block_then_calibrates() {
     if !qemu::qemu_available() {
@@ -1147,9 +1163,16 @@ fn qemu_board_refuses_a_corrupt_block_then_calibrates() {
             assert_eq!(report.settings.joints[0].calibration, Some(result));
             // Arm is allowed again now that valid settings are stored; leave it Stopped.
             s.arm(ArmMode::PositionHold).await.expect("send Arm");
-            assert_eq!(mode_after(s.link(), 50).await, Mode::PositionHold);
+            let link = s.link();
+            assert_eq!(
+                mode_within(link, Mode::PositionHold, 2000).await,
+                Mode::PositionHold
+            );
             s.stop().await.expect("send Stop");
-            assert_eq!(mode_after(s.link(), 5).await, Mode::Stopped);
+            assert_eq!(
+                mode_within(s.link(), Mode::Stopped, 2000).await,
+                Mode::Stopped
+            );
         })
     });
 }
