@@ -8,6 +8,19 @@ use serde_json::Value;
 
 const MODEL: &str = "docs/demo-report/models/validation-right-to-left";
 
+/// `hpm eval` of the committed right-to-left model with `extra` flags.
+fn eval(extra: &[&str]) -> std::process::Output {
+    let mut args = vec![
+        "eval",
+        "--task",
+        "tasks/validation-right-to-left.toml",
+        "--model",
+        MODEL,
+    ];
+    args.extend_from_slice(extra);
+    hpm(&args)
+}
+
 /// The report's trials without the fields that time the planner.
 fn trials(report: &std::path::Path) -> Vec<Value> {
     let v: Value =
@@ -32,12 +45,7 @@ fn trials_at_once_are_the_trials_one_at_a_time() {
     let mut got = Vec::new();
     for jobs in ["1", "3"] {
         let report = dir.path().join(format!("jobs-{jobs}.json"));
-        let out = hpm(&[
-            "eval",
-            "--task",
-            "tasks/validation-right-to-left.toml",
-            "--model",
-            MODEL,
+        let out = eval(&[
             "--planner",
             "baseline",
             "--trials",
@@ -60,12 +68,7 @@ fn trials_at_once_are_the_trials_one_at_a_time() {
 #[test]
 fn trials_at_once_are_not_recorded() {
     let dir = tempfile::tempdir().unwrap();
-    let out = hpm(&[
-        "eval",
-        "--task",
-        "tasks/validation-right-to-left.toml",
-        "--model",
-        MODEL,
+    let out = eval(&[
         "--trials",
         "2",
         "--jobs",

@@ -61,6 +61,8 @@ pub struct Helper {
     thread: Option<JoinHandle<()>>,
     /// State width D.
     dim: usize,
+    /// Primitives the worker runs.
+    primitives: usize,
 }
 
 fn lock(shared: &Shared) -> MutexGuard<'_, Slot> {
@@ -93,6 +95,7 @@ impl Helper {
     }
 
     fn start(work: Work, dim: usize) -> Self {
+        let primitives = work.prims.len();
         let shared = Arc::new(Shared {
             slot: Mutex::new(Slot {
                 task: Task::Idle,
@@ -109,13 +112,13 @@ impl Helper {
             shared,
             thread: Some(thread),
             dim,
+            primitives,
         }
     }
 
     /// Primitives the worker runs.
     pub fn primitives(&self) -> usize {
-        let slot = lock(&self.shared);
-        slot.work.as_ref().map_or(0, |w| w.prims.len())
+        self.primitives
     }
 
     /// Waits until the worker is idle (its buffers back in the slot): polling for up to

@@ -35,6 +35,17 @@ pub struct RunSpec {
 }
 
 impl RunSpec {
+    /// How an upper LSTM runs on `data`: re-anchored every `every` steps, pulled by `pull`.
+    pub fn of(data: &crate::prepare::Prepared, every: usize, pull: f32) -> Self {
+        Self {
+            dim: data.dim,
+            horizon: data.horizon,
+            every,
+            pull,
+            residual: data.residual,
+        }
+    }
+
     /// Whether step `t`'s input is the LSTM's own prediction rather than the recorded state.
     fn fed_back(&self, t: usize) -> bool {
         self.every > 1 && !t.is_multiple_of(self.every)
@@ -689,9 +700,10 @@ fn backward(net: &FlatLstm, run: &RunSpec, b: usize, s: usize, tape: &mut Tape, 
         .max()
         .unwrap_or(0);
     let mut da = vec![0.0f32; b * max_w];
+    let mut carry = vec![0.0f32; b * d];
     for t in (0..s).rev() {
         // The input of t + 1 was built from this step's output (and input).
-        let mut carry = vec![0.0f32; b * d];
+        carry.fill(0.0);
         if t + 1 < s && run.fed_back(t + 1) {
             let keep = 1.0 - if run.pull > 0.0 { run.pull } else { 0.0 };
             for bi in 0..b {

@@ -181,7 +181,7 @@ pub fn lstm_error(
     for chunk in samples.chunks(16) {
         let (mut x, mut yf, mut yl) = (Vec::new(), Vec::new(), Vec::new());
         data.window_batch(chunk, &mut x, &mut yf, &mut yl);
-        let (pred, _) = bptt::run_windows(&flat, &spec(data, 1, 0.0), &x, chunk.len(), s);
+        let (pred, _) = bptt::run_windows(&flat, &RunSpec::of(data, 1, 0.0), &x, chunk.len(), s);
         for (b, &(p, t0)) in chunk.iter().enumerate() {
             let valid = valid_steps(data, p, t0);
             for k in 0..s.min(valid) {
@@ -198,17 +198,6 @@ pub fn lstm_error(
         }
     }
     Ok(acc.finish(name))
-}
-
-/// How an upper LSTM runs on `data`, re-anchored every `every` steps and pulled by `pull`.
-fn spec(data: &Prepared, every: usize, pull: f32) -> RunSpec {
-    RunSpec {
-        dim: data.dim,
-        horizon: data.horizon,
-        every,
-        pull,
-        residual: data.residual,
-    }
 }
 
 /// Runs an upper LSTM over the windows `samples` fed its own predictions, as in closed loop
@@ -228,8 +217,13 @@ fn rollouts(
     for chunk in samples.chunks(16) {
         let (mut x, mut yf, mut yl) = (Vec::new(), Vec::new(), Vec::new());
         data.window_batch(chunk, &mut x, &mut yf, &mut yl);
-        let (_, seen) =
-            bptt::run_windows(&flat, &spec(data, every.max(1), pull), &x, chunk.len(), s);
+        let (_, seen) = bptt::run_windows(
+            &flat,
+            &RunSpec::of(data, every.max(1), pull),
+            &x,
+            chunk.len(),
+            s,
+        );
         for (b, &(p, t0)) in chunk.iter().enumerate() {
             let rows = b * s * d..(b + 1) * s * d;
             visit(

@@ -98,13 +98,7 @@ fn batch_loss(
 
 /// How `cfg` runs an upper LSTM on `data`.
 pub fn run_spec(data: &Prepared, cfg: &TrainConfig) -> RunSpec {
-    RunSpec {
-        dim: data.dim,
-        horizon: data.horizon,
-        every: cfg.rollout_steps,
-        pull: cfg.rollout_pull,
-        residual: data.residual,
-    }
+    RunSpec::of(data, cfg.rollout_steps, cfg.rollout_pull)
 }
 
 impl Learner for UpperLearner<'_> {
