@@ -665,15 +665,16 @@ async fn a_dead_line_stops_both_arms_within_the_missed_cycles_limit() {
     let t = common::silence::expect_stop_after_missed_cycles(&mut pair, ArmSide::Follower, 3).await;
     let ms = |c: u32| f64::from(c) * 1e3 / f64::from(robot.boards.servo_hz);
     println!(
-        "over ptys (lockstep): limit {k} cycles; stopped in the cycle {} after the board's last \
-         frame ({:.0} ms of rig time), every other board Stopped {} cycles after it ({:.0} ms)",
+        "over ptys (lockstep): limit {k} cycles; stopped in the {}th cycle the board missed, {} ticks after \
+         its last frame ({:.0} ms of rig time); every other board Stopped {} ticks after it \
+         ({:.0} ms)",
+        t.missed,
         t.detected,
         ms(t.detected),
         t.stopped,
         ms(t.stopped)
     );
-    assert_eq!(t.detected, k, "{t:?}");
-    assert!((k + 1..=k + 3).contains(&t.stopped), "{t:?}");
+    t.assert_within(k);
     let is_3 = |s: &&host::pair::BoardStatus| s.arm == ArmSide::Follower && s.board == 3;
     let mut modes = Vec::new();
     let back = pair

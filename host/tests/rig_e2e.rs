@@ -137,21 +137,16 @@ async fn a_silent_board_stops_both_arms_within_the_missed_cycles_limit() {
     let t = common::silence::expect_stop_after_missed_cycles(&mut pair, ArmSide::Follower, 3).await;
     let ms = |c: u32| f64::from(c) * 1e3 / f64::from(robot.boards.servo_hz);
     println!(
-        "lockstep rig: limit {k} cycles; stopped in the cycle {} after the board's last frame \
-         ({:.0} ms of rig time), every other board Stopped {} cycles after it ({:.0} ms)",
+        "lockstep rig: limit {k} cycles; stopped in the {}th cycle the board missed, {} ticks after \
+         its last frame ({:.0} ms of rig time); every other board Stopped {} ticks after it \
+         ({:.0} ms)",
+        t.missed,
         t.detected,
         ms(t.detected),
         t.stopped,
         ms(t.stopped)
     );
-    assert_eq!(
-        t.detected, k,
-        "the pair stops in the K-th missed cycle, not before or after"
-    );
-    assert!(
-        (k + 1..=k + 3).contains(&t.stopped),
-        "Stop reaches the boards in the next ticks: {t:?}"
-    );
+    t.assert_within(k);
     // The board comes back (a reset): reconnected and Stopped like every other board.
     let back = pair
         .links

@@ -537,6 +537,9 @@ async fn stream(
                         }
                         let _ = events.try_send(BoardEvent::Diagnostics { arm, board, diagnostics: d });
                     }
+                    ToHost::HelloAck(a) if session.is_late_hello_ack(&a) => {
+                        debug!(%arm, board, "late HelloAck to a Hello sent again: ignored");
+                    }
                     ToHost::HelloAck(_) => {
                         // Nobody asked: another host or a confused board. Treat as a reset.
                         return End::Reset(session.into_inner(), "unsolicited HelloAck".into());

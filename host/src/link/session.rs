@@ -13,17 +13,27 @@ use tokio::time::timeout;
 /// What a board said about itself in the handshake.
 pub type BoardInfo = HelloAck;
 
+/// How long the handshake waits for a HelloAck before it sends Hello again (up to the
+/// reply timeout in all). A Hello or its answer can be lost: to line noise, or behind a full
+/// buffer of stale bytes in a port just opened (on the emulated rig's ptys, a HelloAck that
+/// found the queue to a host that had not read for seconds full was dropped, and a single
+/// Hello then waited out the whole 5 s of `hpm status`).
+pub const HELLO_RESEND: Duration = Duration::from_millis(250);
+
 /// An open, handshaken session with one board.
 pub struct BoardSession<T> {
     link: FramedLink<T>,
     info: BoardInfo,
+    /// Hellos sent again that may still be answered (a late HelloAck is not a reset).
+    late_acks: u32,
     /// How long to wait for an answer to a request.
     pub reply_timeout: Duration,
 }
 
 impl<T: AsyncRead + AsyncWrite + Unpin> BoardSession<T> {
-    /// Opens a session: sends Hello, waits for HelloAck and refuses a board with another
-    /// protocol version, another schema hash or another id than `board_id`.
+    /// Opens a session: sends Hello (again every [`HELLO_RESEND`] while unanswered), waits
+    /// up to `reply_timeout` for HelloAck and refuses a board with another protocol version,
+    /// another schema hash or another id than `board_id`.
     pub async fn connect(io: T, board_id: u8, reply_timeout: Duration) -> Result<Self, LinkError> {
         let mut link = FramedLink::new(io, board_id);
         // A leading delimiter flushes whatever half frame the board's decoder holds.
@@ -32,12 +42,29 @@ impl<T: AsyncRead + AsyncWrite + Unpin> BoardSession<T> {
             protocol_version: PROTOCOL_VERSION,
             schema_hash: SCHEMA_HASH,
         });
-        link.send(&hello).await?;
-        let ack = wait_for(&mut link, reply_timeout, "HelloAck", |m| match m {
-            ToHost::HelloAck(a) => Some(*a),
-            _ => None,
-        })
-        .await?;
+        let deadline = tokio::time::Instant::now() + reply_timeout;
+        let mut sent = 0u32;
+        let ack = loop {
+            link.send(&hello).await?;
+            sent += 1;
+            let left = deadline.saturating_duration_since(tokio::time::Instant::now());
+            let pick = |m: &ToHost| match m {
+                ToHost::HelloAck(a) => Some(*a),
+                _ => None,
+            };
+            match wait_for(&mut link, left.min(HELLO_RESEND), "HelloAck", pick).await {
+                Ok(ack) => break ack,
+                Err(LinkError::Timeout { board, what, .. }) if left <= HELLO_RESEND => {
+                    return Err(LinkError::Timeout {
+                        board,
+                        what,
+                        timeout: reply_timeout,
+                    })
+                }
+                Err(LinkError::Timeout { .. }) => {}
+                Err(e) => return Err(e),
+            }
+        };
         if ack.protocol_version != PROTOCOL_VERSION {
             return Err(LinkError::VersionMismatch {
                 board_version: ack.protocol_version,
@@ -60,6 +87,7 @@ impl<T: AsyncRead + AsyncWrite + Unpin> BoardSession<T> {
         Ok(Self {
             link,
             info: ack,
+            late_acks: sent - 1,
             reply_timeout,
         })
     }
@@ -67,6 +95,18 @@ impl<T: AsyncRead + AsyncWrite + Unpin> BoardSession<T> {
     /// What the board reported in the handshake.
     pub fn info(&self) -> &BoardInfo {
         &self.info
+    }
+
+    /// Whether `ack`, received after the handshake, is a late answer to a Hello this session
+    /// sent again (the same as the first answer, and no more of them than Hellos sent
+    /// again): then it means nothing. Any other HelloAck answers somebody else's Hello.
+    pub fn is_late_hello_ack(&mut self, ack: &HelloAck) -> bool {
+        if self.late_acks > 0 && *ack == self.info {
+            self.late_acks -= 1;
+            true
+        } else {
+            false
+        }
     }
 
     /// Sends a configuration and waits for the board to accept it.

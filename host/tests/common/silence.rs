@@ -4,7 +4,7 @@
 //! the time from the board's last frame to every other board reporting Stopped is measured
 //! in servo cycles. Shared by the in-process and the pty-subprocess variants.
 
-use host::bilateral::Bilateral;
+use host::bilateral::{Bilateral, EngageOptions};
 use host::error::HostError;
 use host::link::ArmSide;
 use protocol::Mode;
@@ -13,14 +13,34 @@ use std::time::{Duration, Instant};
 /// What [`expect_stop_after_missed_cycles`] measured.
 #[derive(Debug, Clone, Copy)]
 pub struct LossToStop {
-    /// Servo cycles from the silent board's last frame to the cycle the pair stopped in
-    /// (the error), on the other boards' ticks.
+    /// Host servo cycles in a row in which the silent board sent nothing fresh, the cycle
+    /// that stopped the pair included: what the host judges (`missed_cycles_limit`).
+    pub missed: u32,
+    /// Servo ticks from the silent board's last frame to the cycle the pair stopped in (the
+    /// error), on the other boards' ticks: `missed`, plus the cycles by which a starved host
+    /// handled that last frame late.
     pub detected: u32,
-    /// Servo cycles from its last frame to the last of the other boards' first frames
+    /// Servo ticks from its last frame to the last of the other boards' first frames
     /// reporting Stopped.
     pub stopped: u32,
     /// Wall time from the error until every other board was seen Stopped, ms.
     pub stop_wall_ms: f64,
+}
+
+impl LossToStop {
+    /// Asserts the stop came in the `limit`-th missed cycle, never earlier in rig time, and
+    /// that Stop reached the other boards within 3 ticks of it.
+    pub fn assert_within(&self, limit: u32) {
+        assert_eq!(
+            self.missed, limit,
+            "the pair stops in the limit-th missed cycle, not before or after: {self:?}"
+        );
+        assert!(self.detected >= self.missed, "{self:?}");
+        assert!(
+            (self.detected + 1..=self.detected + 3).contains(&self.stopped),
+            "Stop reaches the other boards in the next ticks: {self:?}"
+        );
+    }
 }
 
 /// The latest tick of every board but `arm` board `board`, the largest.
@@ -42,9 +62,41 @@ pub async fn expect_stop_after_missed_cycles(
     arm: ArmSide,
     board: u8,
 ) -> LossToStop {
-    let err = super::engaged::until_stopped(pair, 20_000)
+    // Cycles since the board's telemetry last changed, counted after every cycle of the
+    // safe start and of teleoperation (a cycle that fails is not seen: it is the last one).
+    let board_tick = |pair: &Bilateral| {
+        pair.links
+            .boards()
+            .iter()
+            .find(|s| s.arm == arm && s.board == board)
+            .and_then(|s| s.telemetry.as_ref().map(|t| t.tick))
+    };
+    let mut last_seen = None;
+    let mut quiet = 0u32;
+    let mut count = |pair: &Bilateral| {
+        let tick = board_tick(pair);
+        if tick != last_seen {
+            last_seen = tick;
+            quiet = 0;
+        } else {
+            quiet += 1;
+        }
+    };
+    let mut err = pair
+        .engage_observed(EngageOptions::default(), &mut count)
         .await
-        .expect("the silent board must stop teleoperation");
+        .err();
+    for _ in 0..20_000 {
+        if err.is_some() {
+            break;
+        }
+        err = pair.cycle().await.err();
+        if err.is_none() {
+            count(pair);
+        }
+    }
+    let err = err.expect("the silent board must stop teleoperation");
+    let missed = quiet + 1;
     let at_error = Instant::now();
     println!("stopped by: {err}");
     assert!(
@@ -86,6 +138,7 @@ pub async fn expect_stop_after_missed_cycles(
         .max()
         .unwrap_or(0);
     LossToStop {
+        missed,
         detected,
         stopped,
         stop_wall_ms: at_error.elapsed().as_secs_f64() * 1e3,
