@@ -5,7 +5,8 @@ use crate::coupling::{Coupling, Phase};
 use crate::error::HostError;
 use crate::link::ArmSide;
 use crate::pair::{Deadline, PairLinks};
-use protocol::{ArmMode, Mode};
+use protocol::{ArmMode, JointCommand, Mode};
+use std::future::Future;
 use std::time::{Duration, Instant};
 use tracing::info;
 
@@ -26,6 +27,18 @@ impl Default for EngageOptions {
             align_timeout: Duration::from_secs(15),
         }
     }
+}
+
+/// How the arms held while [`Bilateral::hold_while`] waited.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct HoldReport {
+    /// Servo cycles held.
+    pub cycles: u64,
+    /// Largest distance of any leader joint from where it was when the hold began, rad
+    /// (the operator's hand may push it).
+    pub leader_drift: f32,
+    /// Largest distance of any follower joint from where it was when the hold began, rad.
+    pub follower_drift: f32,
 }
 
 /// A bilateral pair on live links.
@@ -156,6 +169,84 @@ impl Bilateral {
         }
         info!("coupled after {:.2} s", start.elapsed().as_secs_f64());
         Ok(start.elapsed())
+    }
+
+    /// Holds both arms where they are — PositionHold, gravity compensation streamed every
+    /// cycle — until `until` completes (an operator's answer); returns its output and how
+    /// the arms held. The arms stay in PositionHold afterwards, until
+    /// [`Bilateral::disengage`] or the next [`Bilateral::engage`]. A fault, a link lost or a
+    /// board out of PositionHold stops both arms and is returned.
+    pub async fn hold_while<T>(
+        &mut self,
+        until: impl Future<Output = T>,
+    ) -> Result<(T, HoldReport), HostError> {
+        self.armed = false;
+        self.coupling.restart();
+        let arms = [
+            (ArmSide::Leader, ArmMode::PositionHold),
+            (ArmSide::Follower, ArmMode::PositionHold),
+        ];
+        arm_and_wait(&mut self.links, &arms, EngageOptions::default().arm_timeout).await?;
+        let start = [
+            self.links.leader.theta.clone(),
+            self.links.follower.theta.clone(),
+        ];
+        let mut report = HoldReport::default();
+        // The first command answers the first telemetry in PositionHold (a lockstep rig
+        // holds its next tick for it).
+        self.send_hold();
+        let mut until = std::pin::pin!(until);
+        loop {
+            let cycle = tokio::select! {
+                biased;
+                out = &mut until => return Ok((out, report)),
+                r = self.links.control_cycle(true) => r,
+            };
+            let check = cycle.err().or_else(|| {
+                self.links.fault().or_else(|| {
+                    self.links
+                        .off_mode(ArmSide::Leader, Mode::PositionHold)
+                        .or_else(|| self.links.off_mode(ArmSide::Follower, Mode::PositionHold))
+                })
+            });
+            if let Some(e) = check {
+                self.links.stop_all();
+                return Err(e);
+            }
+            self.send_hold();
+            self.links.finish_cycle();
+            report.cycles += 1;
+            let drift = |now: &[f32], then: &[f32]| {
+                now.iter()
+                    .zip(then)
+                    .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()))
+            };
+            report.leader_drift = report
+                .leader_drift
+                .max(drift(&self.links.leader.theta, &start[0]));
+            report.follower_drift = report
+                .follower_drift
+                .max(drift(&self.links.follower.theta, &start[1]));
+        }
+    }
+
+    /// PositionHold commands for both arms: each arm's gravity compensation at its angles.
+    fn send_hold(&mut self) {
+        for arm in [ArmSide::Leader, ArmSide::Follower] {
+            let theta = self.links.state(arm).theta.clone();
+            let mut g = vec![0.0; theta.len()];
+            self.coupling.gravity(&theta, &mut g);
+            let cmds: Vec<JointCommand> = theta
+                .iter()
+                .zip(&g)
+                .map(|(&position, &compensation_torque)| JointCommand {
+                    position,
+                    compensation_torque,
+                    ..JointCommand::default()
+                })
+                .collect();
+            self.links.send(arm, &cmds);
+        }
     }
 
     /// Stops both arms and waits (up to `limit`) until every board reports Stopped.

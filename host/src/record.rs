@@ -2,6 +2,12 @@
 //! frame of the coupled pair pushed to the dataset, then Stop; committed atomically by the
 //! dataset crate, or discarded if anything went wrong.
 //!
+//! The operator ends an episode (its length is an upper bound) with a key
+//! ([`OperatorKey`]): success, failure, discard (record it again), end now, or end the
+//! session. An episode that ends without a label — at its length, or by "end now" — is
+//! labelled by the scene's own judge (the rig's success detector) or else by the operator,
+//! asked while both arms hold their pose ([`Bilateral::hold_while`]).
+//!
 //! Time: a dataset's `fps` is the telemetry rate, `servo_hz / telemetry_decimation`, and row
 //! k of an episode is the follower's board frame k, at `timestamp = k / fps` exactly
 //! ([`FrameClock`]). A frame whose telemetry was lost is recorded with the values last
@@ -12,9 +18,10 @@ use crate::bilateral::{Bilateral, EngageOptions};
 use crate::error::HostError;
 use crate::link::ArmSide;
 use dataset::{DatasetError, DatasetSpec, DatasetWriter, Tick};
+use std::future::Future;
 use std::time::Duration;
 
-/// Why an episode was not committed.
+/// Why an episode could not be recorded.
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
     /// The pair stopped (fault, link loss, refused arm); the episode was discarded.
@@ -23,24 +30,87 @@ pub enum RecordError {
     /// The dataset refused a tick or the commit.
     #[error("dataset: {0}")]
     Dataset(#[from] DatasetError),
-    /// Interrupted (Ctrl-C); the episode was discarded.
-    #[error("interrupted; episode discarded")]
-    Interrupted,
 }
 
-/// What a committed episode was.
+/// What the operator asks for while an episode records (a key at the bench).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OperatorKey {
+    /// End the episode now: it succeeded.
+    Success,
+    /// End the episode now: it failed.
+    Failure,
+    /// End the episode now and throw it away (to record it again).
+    Discard,
+    /// End the episode now; then label it.
+    End,
+    /// End the episode now, label it, and end the session (Ctrl-C).
+    Quit,
+}
+
+impl OperatorKey {
+    /// The key a line typed at the terminal stands for: `s` success, `f` failure, `d`
+    /// discard, an empty line or `e` end now, `q` quit (case and surrounding blanks
+    /// ignored); `None` for anything else.
+    pub fn parse(line: &str) -> Option<OperatorKey> {
+        match line.trim().to_ascii_lowercase().as_str() {
+            "s" | "success" => Some(OperatorKey::Success),
+            "f" | "failure" => Some(OperatorKey::Failure),
+            "d" | "discard" => Some(OperatorKey::Discard),
+            "" | "e" | "end" => Some(OperatorKey::End),
+            "q" | "quit" => Some(OperatorKey::Quit),
+            _ => None,
+        }
+    }
+}
+
+/// How an episode ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ending {
+    /// It reached its length.
+    Length,
+    /// The operator ended it.
+    Key(OperatorKey),
+}
+
+impl Ending {
+    /// Whether the operator asked to end the session.
+    pub fn quits(self) -> bool {
+        self == Ending::Key(OperatorKey::Quit)
+    }
+}
+
+/// What to do with an episode that ended.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Verdict {
+    /// Commit it with this outcome label (e.g. `success`).
+    Keep(String),
+    /// Throw it away.
+    Discard,
+}
+
+/// An operator who is never asked anything: every episode the judge left unlabelled is
+/// kept as `unlabelled` (scripted sessions, stdin closed).
+pub fn unlabelled(_: Ending) -> std::future::Ready<Verdict> {
+    std::future::ready(Verdict::Keep("unlabelled".into()))
+}
+
+/// What an episode was.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EpisodeReport {
-    /// Episode index in the dataset.
-    pub index: usize,
-    /// Ticks recorded.
+    /// Episode index in the dataset; `None` if it was discarded.
+    pub index: Option<usize>,
+    /// Frames recorded.
     pub ticks: usize,
-    /// Outcome label given.
-    pub outcome: String,
+    /// Outcome label it was committed with (`None`: discarded).
+    pub outcome: Option<String>,
+    /// How it ended.
+    pub ending: Ending,
     /// Safe-start duration, s.
     pub engage_s: f64,
     /// Frames whose telemetry never arrived, recorded with the values last received.
     pub held_frames: usize,
+    /// The arms' hold while the operator was asked (`None`: nobody was asked).
+    pub hold: Option<crate::bilateral::HoldReport>,
 }
 
 /// Frames per second of a robot's recordings: the telemetry rate, `servo_hz /
@@ -92,18 +162,24 @@ impl FrameClock {
     }
 }
 
-/// Records one episode of `ticks` frames (telemetry frames, see the module docs) of
-/// `task`. `outcome` is asked right after the last frame, before the arms are stopped (the
-/// rig's success detector, or a person); `on_tick` sees the frame count and every frame
-/// just pushed, held ones included (progress bars, checks), and returns false to interrupt.
-pub async fn record_episode(
+/// Records one episode of at most `ticks` frames (telemetry frames, see the module docs) of
+/// `task`. `on_tick` sees the frame count and every frame just pushed, held ones included
+/// (progress bars, checks), and returns a key the operator pressed, if any. An episode that
+/// ended without a label is given one by `judge`, right after the last frame and before
+/// the arms let go of the scene (the rig's success detector; `None` on hardware), else by
+/// `ask`, awaited while both arms hold their pose. Then both arms are stopped and the
+/// episode committed or discarded.
+// The last three are the operator's three parts (keys, the scene's judge, the question).
+#[allow(clippy::too_many_arguments)]
+pub async fn record_episode<A: Future<Output = Verdict>>(
     pair: &mut Bilateral,
     writer: &mut DatasetWriter,
     task: &str,
     ticks: usize,
     engage: EngageOptions,
-    mut on_tick: impl FnMut(usize, &Tick) -> bool,
-    outcome: impl FnOnce() -> String,
+    mut on_tick: impl FnMut(usize, &Tick) -> Option<OperatorKey>,
+    judge: impl FnOnce() -> Option<String>,
+    ask: impl FnOnce(Ending) -> A,
 ) -> Result<EpisodeReport, RecordError> {
     let engage_s = pair.engage(engage).await?.as_secs_f64();
     let fps = writer.spec().fps;
@@ -115,7 +191,7 @@ pub async fn record_episode(
     let mut held_frames = 0;
     let mut episode = writer.begin_episode(task);
     let (mut f, mut l, mut c) = (Vec::new(), Vec::new(), Vec::new());
-    let result: Result<(), RecordError> = async {
+    let result: Result<Ending, RecordError> = async {
         while episode.len() < ticks {
             pair.cycle().await?;
             let frames = clock.advance(follower_tick(pair));
@@ -143,21 +219,45 @@ pub async fn record_episode(
                 };
                 episode.push(&tick)?;
                 held_frames += usize::from(held);
-                if !on_tick(episode.len(), &tick) {
-                    return Err(RecordError::Interrupted);
+                if let Some(key) = on_tick(episode.len(), &tick) {
+                    return Ok(Ending::Key(key));
                 }
             }
         }
-        Ok(())
+        Ok(Ending::Length)
     }
     .await;
+    let ending = match result {
+        Ok(e) => e,
+        Err(e) => {
+            pair.disengage(Duration::from_secs(1)).await;
+            episode.discard();
+            return Err(e);
+        }
+    };
     // Judge the scene before the arms let go of it.
-    let outcome = result.is_ok().then(outcome);
+    let mut hold = None;
+    let verdict = match ending {
+        Ending::Key(OperatorKey::Success) => Verdict::Keep("success".into()),
+        Ending::Key(OperatorKey::Failure) => Verdict::Keep("failure".into()),
+        Ending::Key(OperatorKey::Discard) => Verdict::Discard,
+        _ => match judge() {
+            Some(label) => Verdict::Keep(label),
+            None => match pair.hold_while(ask(ending)).await {
+                Ok((v, h)) => {
+                    hold = Some(h);
+                    v
+                }
+                Err(e) => {
+                    // Nothing recorded is lost to a hold that failed: the frames are kept,
+                    // unlabelled.
+                    tracing::warn!("holding the arms while asking failed: {e}");
+                    Verdict::Keep("unlabelled".into())
+                }
+            },
+        },
+    };
     let stopped = pair.disengage(Duration::from_secs(1)).await;
-    if let Err(e) = result {
-        episode.discard();
-        return Err(e);
-    }
     if !stopped {
         tracing::warn!("not every board reported Stopped after the episode");
     }
@@ -167,15 +267,22 @@ pub async fn record_episode(
             episode.len()
         );
     }
-    let outcome = outcome.unwrap_or_default();
     let n = episode.len();
-    let index = episode.commit(&outcome)?;
+    let (index, outcome) = match verdict {
+        Verdict::Keep(outcome) => (Some(episode.commit(&outcome)?), Some(outcome)),
+        Verdict::Discard => {
+            episode.discard();
+            (None, None)
+        }
+    };
     Ok(EpisodeReport {
         index,
         ticks: n,
         outcome,
+        ending,
         engage_s,
         held_frames,
+        hold,
     })
 }
 

@@ -42,9 +42,10 @@ async fn record(
         |n, t| {
             pushed.push(t);
             on_tick(n);
-            true
+            None
         },
-        || rig.outcome_label(),
+        || Some(rig.outcome_label()),
+        host::record::unlabelled,
     )
     .await;
     pair.links.shutdown().await;

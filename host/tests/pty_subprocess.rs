@@ -499,15 +499,19 @@ async fn record_through_library(
         EngageOptions::default(),
         |_, t| {
             pushed.push(t);
-            true
+            None
         },
-        || "unlabelled".into(),
+        || None,
+        host::record::unlabelled,
     )
     .await
     .expect("episode over ptys");
     println!(
         "library episode {}: {} frames ({} held), safe start {:.2} s",
-        report.index, report.ticks, report.held_frames, report.engage_s
+        report.index.expect("kept"),
+        report.ticks,
+        report.held_frames,
+        report.engage_s
     );
     pair.links.shutdown().await;
     stop_rig(&mut rig);

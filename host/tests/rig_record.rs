@@ -35,9 +35,10 @@ async fn record_one(
         EngageOptions::default(),
         |_, t| {
             pushed.push(t);
-            true
+            None
         },
-        || rig.outcome_label(),
+        || Some(rig.outcome_label()),
+        host::record::unlabelled,
     )
     .await
     .expect("episode");
@@ -58,10 +59,10 @@ async fn two_episodes_read_back_and_a_third_appends() {
         for e in 0..2u64 {
             let (report, p) = record_one(&mut writer, 11 + e, ticks).await;
             println!(
-                "episode {}: {} ticks, outcome {}, safe start {:.2} s",
+                "episode {:?}: {} ticks, outcome {:?}, safe start {:.2} s",
                 report.index, report.ticks, report.outcome, report.engage_s
             );
-            assert_eq!(report.index, e as usize);
+            assert_eq!(report.index, Some(e as usize));
             assert_eq!(report.ticks, ticks);
             pushed.push(p);
         }
@@ -88,7 +89,7 @@ async fn two_episodes_read_back_and_a_third_appends() {
     }
     let mut writer = dataset::DatasetWriter::create_or_open(dir.path(), &spec).expect("reopen");
     let (report, _) = record_one(&mut writer, 99, 300).await;
-    assert_eq!(report.index, 2);
+    assert_eq!(report.index, Some(2));
     drop(writer);
     assert_eq!(Dataset::open(dir.path()).expect("open").episodes().len(), 3);
     let files = host::plot::plot_episode(dir.path(), 0, &dir.path().join("plots")).expect("plots");

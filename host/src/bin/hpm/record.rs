@@ -1,17 +1,29 @@
 //! `hpm record`: demonstrations recorded by teleoperation into a LeRobotDataset v3 folder.
+//!
+//! At the bench the operator types a key and Enter while an episode records: `s` success,
+//! `f` failure, `d` discard and record it again, Enter alone ends it now, `q` ends the
+//! session. An episode that reaches its length (an upper bound) or is ended by Enter is
+//! labelled by the rig's success detector, or else asked for while both arms hold. Ctrl-C
+//! ends the session the same way as `q`: every finished episode is kept, the current one is
+//! asked about. On hardware, both arms hold while the operator resets the scene and at the
+//! end of the session, until Enter.
 
 use crate::wiring::{ctrl_c_flag, load_robot, locate, LiveSlot, RigSlot, Setup};
 use crate::RigArgs;
 use anyhow::{Context, Result};
 use host::bilateral::{Bilateral, EngageOptions};
+use host::record::{Ending, OperatorKey, Verdict};
 use host::state::ArmLayout;
 use host::task::TaskInfo;
 use indicatif::{ProgressBar, ProgressStyle};
+use std::io::{BufRead, IsTerminal};
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
+use tokio::sync::mpsc;
 
-/// `hpm record` without a live view.
+/// `hpm record` without a live view and without keys (`hpm demo`: the rig's scripted
+/// operator and success detector do it all).
 #[cfg_attr(not(feature = "rig"), allow(dead_code))]
 pub(crate) async fn record(
     args: RigArgs,
@@ -20,10 +32,10 @@ pub(crate) async fn record(
     out: PathBuf,
     duration: Option<f64>,
 ) -> Result<()> {
-    record_live(args, task, episodes, out, duration, None).await
+    record_session(args, task, episodes, out, duration, None, None).await
 }
 
-/// `hpm record`, with the live view at `live` if given.
+/// `hpm record`, with the live view at `live` if given and the operator's keys on stdin.
 pub(crate) async fn record_live(
     args: RigArgs,
     task: PathBuf,
@@ -31,6 +43,148 @@ pub(crate) async fn record_live(
     out: PathBuf,
     duration: Option<f64>,
     live: Option<SocketAddr>,
+) -> Result<()> {
+    let keys = Terminal::start();
+    record_session(args, task, episodes, out, duration, live, Some(keys)).await
+}
+
+/// Lines typed on stdin, read on a thread of their own (the terminal stays in line mode, so
+/// Ctrl-C stays a signal); `None` once at the end of input.
+struct Terminal {
+    lines: mpsc::UnboundedReceiver<Option<String>>,
+    closed: bool,
+    /// Whether a person is typing (stdin is a terminal): then the keys are shown.
+    attended: bool,
+}
+
+impl Terminal {
+    fn start() -> Terminal {
+        let (tx, lines) = mpsc::unbounded_channel();
+        let attended = std::io::stdin().is_terminal();
+        // A blocking read that outlives the session is harmless: the process exits past it.
+        std::thread::spawn(move || {
+            for line in std::io::stdin().lock().lines() {
+                let Ok(line) = line else { break };
+                if tx.send(Some(line)).is_err() {
+                    return;
+                }
+            }
+            let _ = tx.send(None);
+        });
+        Terminal {
+            lines,
+            closed: false,
+            attended,
+        }
+    }
+
+    /// A key typed since the last call, without waiting.
+    fn key(&mut self) -> Option<OperatorKey> {
+        while let Ok(line) = self.lines.try_recv() {
+            match line {
+                Some(l) => {
+                    if let Some(k) = OperatorKey::parse(&l) {
+                        return Some(k);
+                    }
+                }
+                None => self.closed = true,
+            }
+        }
+        None
+    }
+
+    /// Forgets what a person typed before now (keys meant for an earlier prompt); keys
+    /// piped in by a script are all kept, in order.
+    fn drain(&mut self) {
+        if !self.attended {
+            return;
+        }
+        while let Ok(line) = self.lines.try_recv() {
+            if line.is_none() {
+                self.closed = true;
+            }
+        }
+    }
+
+    /// The next line; `None` at the end of input or on Ctrl-C.
+    async fn line(&mut self) -> Option<String> {
+        if self.closed {
+            return None;
+        }
+        tokio::select! {
+            l = self.lines.recv() => match l {
+                Some(Some(l)) => Some(l),
+                _ => {
+                    self.closed = true;
+                    None
+                }
+            },
+            _ = tokio::signal::ctrl_c() => None,
+        }
+    }
+}
+
+/// Asks how an episode went until the answer is one (`s`, `f` or `d`); at the end of input
+/// or on Ctrl-C it is kept unlabelled (nothing recorded is lost to a closed terminal).
+async fn ask_verdict(term: &mut Terminal, ending: Ending, bar: &ProgressBar) -> Verdict {
+    let why = match ending {
+        Ending::Length => "reached its length",
+        _ => "ended",
+    };
+    bar.suspend(|| {
+        println!("episode {why}; both arms holding. s⏎ success, f⏎ failure, d⏎ discard it")
+    });
+    loop {
+        let Some(line) = term.line().await else {
+            return Verdict::Keep("unlabelled".into());
+        };
+        match OperatorKey::parse(&line) {
+            Some(OperatorKey::Success) => return Verdict::Keep("success".into()),
+            Some(OperatorKey::Failure) => return Verdict::Keep("failure".into()),
+            Some(OperatorKey::Discard) => return Verdict::Discard,
+            _ => bar.suspend(|| println!("type s, f or d, then Enter")),
+        }
+    }
+}
+
+/// Holds both arms until the operator answers `prompt` with Enter; false if they typed `q`
+/// or pressed Ctrl-C. With the input closed (nobody to answer) it neither holds nor waits.
+async fn hold_for_enter(
+    pair: &mut Bilateral,
+    term: &mut Terminal,
+    prompt: &str,
+    bar: &ProgressBar,
+) -> Result<bool> {
+    term.drain();
+    if term.closed {
+        return Ok(true);
+    }
+    bar.suspend(|| println!("{prompt}"));
+    let (answer, hold) = pair
+        .hold_while(term.line())
+        .await
+        .context("holding both arms")?;
+    tracing::info!(
+        cycles = hold.cycles,
+        "held; largest joint drift {:.4} rad (leader), {:.4} rad (follower)",
+        hold.leader_drift,
+        hold.follower_drift
+    );
+    Ok(match answer {
+        Some(l) => OperatorKey::parse(&l) != Some(OperatorKey::Quit),
+        // End of input: go on without asking; Ctrl-C: stop.
+        None => term.closed,
+    })
+}
+
+async fn record_session(
+    args: RigArgs,
+    task: PathBuf,
+    episodes: usize,
+    out: PathBuf,
+    duration: Option<f64>,
+    live: Option<SocketAddr>,
+    keys: Option<Terminal>,
 ) -> Result<()> {
     let stop = ctrl_c_flag();
     let task_path = locate(&task);
@@ -46,40 +200,63 @@ pub(crate) async fn record_live(
     let ticks = (seconds * spec.fps).round() as usize;
     let mut live = LiveSlot::start(live, &robot).await?;
     println!(
-        "recording {episodes} episode(s) of {:?} ({seconds} s, {ticks} ticks) into {} (has {first} episodes)",
+        "recording {episodes} episode(s) of {:?} (up to {seconds} s, {ticks} frames) into {} (has {first} episodes)",
         info.name,
         out.display()
     );
+    let attended = keys.as_ref().is_some_and(|k| k.attended);
+    if attended {
+        println!("while recording: s⏎ success, f⏎ failure, d⏎ discard and redo, ⏎ end now, q⏎ end the session");
+    }
+    // One owner at a time: the keys while frames record, the question after (never both).
+    let term = keys.map(tokio::sync::Mutex::new);
     let all = ProgressBar::new((episodes * ticks) as u64);
     all.set_style(
         ProgressStyle::with_template(
-            "{bar:40} {pos}/{len} ticks  episode {msg}  {elapsed_precise} (eta {eta})",
+            "{bar:40} {pos}/{len} frames  episode {msg}  {elapsed_precise} (eta {eta})",
         )
         .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let mut hardware_links: Option<Bilateral> = None;
-    for e in 0..episodes {
+    let (mut committed, mut attempts, mut discarded) = (0usize, 0usize, 0usize);
+    let mut quit = false;
+    while committed < episodes && !quit {
+        let e = committed;
         all.set_message(format!("{}/{episodes}", e + 1));
-        // On the rig, a fresh rig per episode is the task reset (seeded per episode); on
-        // hardware the links persist and the operator resets the scene.
+        // On the rig, a fresh rig per episode is the task reset (seeded per attempt); on
+        // hardware the links persist and the operator resets the scene while the arms hold.
         let (mut pair, rig) = match hardware_links.take() {
-            Some(p) => {
-                all.suspend(|| {
-                    println!("reset the scene for episode {}, then press Enter", e + 1);
-                    let mut line = String::new();
-                    let _ = std::io::stdin().read_line(&mut line);
-                });
+            Some(mut p) => {
+                let go = match &term {
+                    Some(t) => {
+                        let prompt = format!(
+                            "reset the scene for episode {}, then press Enter (q⏎ ends the session); both arms holding",
+                            e + 1
+                        );
+                        hold_for_enter(&mut p, &mut *t.lock().await, &prompt, &all).await?
+                    }
+                    None => true,
+                };
+                if !go || stop.load(Ordering::SeqCst) {
+                    hardware_links = Some(p);
+                    break;
+                }
                 (p, RigSlot::none())
             }
             None => {
-                let seed = args.seed.wrapping_add((first + e) as u64);
+                let seed = args.seed.wrapping_add((first + attempts) as u64);
                 let mut setup = Setup::open(&args, &task_path, seed).await?;
                 setup.wait_ready().await?;
                 let (_, pair, rig) = setup.bilateral();
                 (pair, rig)
             }
         };
-        let base = all.position();
+        attempts += 1;
+        if let Some(t) = &term {
+            t.lock().await.drain();
+        }
+        // Progress counts committed episodes' frames: a discarded one starts over.
+        let base = (e * ticks) as u64;
         live.status(&pair, 0.0);
         let report = host::record::record_episode(
             &mut pair,
@@ -90,31 +267,63 @@ pub(crate) async fn record_live(
             |n, tick| {
                 live.tick(tick);
                 all.set_position(base + n as u64);
-                !stop.load(Ordering::SeqCst)
+                if stop.load(Ordering::SeqCst) {
+                    return Some(OperatorKey::Quit);
+                }
+                term.as_ref()
+                    .and_then(|t| t.try_lock().ok().and_then(|mut t| t.key()))
             },
-            || rig.outcome().unwrap_or_else(|| "unlabelled".into()),
+            || {
+                // Nobody to ask once the input is closed: unlabelled.
+                let closed = term
+                    .as_ref()
+                    .is_none_or(|t| t.try_lock().is_ok_and(|t| t.closed));
+                rig.outcome()
+                    .or_else(|| closed.then(|| "unlabelled".to_string()))
+            },
+            |ending| {
+                let (term, all) = (&term, &all);
+                async move {
+                    match term {
+                        Some(t) => ask_verdict(&mut *t.lock().await, ending, all).await,
+                        None => Verdict::Keep("unlabelled".into()),
+                    }
+                }
+            },
         )
         .await;
         live.status(&pair, seconds);
         match report {
-            Ok(r) => all.suspend(|| {
-                println!(
-                    "episode {} committed: {} frames at {} fps, outcome {}, safe start {:.2} s{}",
-                    r.index,
-                    r.ticks,
-                    spec.fps,
-                    r.outcome,
-                    r.engage_s,
-                    if r.held_frames > 0 {
-                        format!(
-                            " ({} frames without telemetry hold the last values)",
-                            r.held_frames
-                        )
-                    } else {
-                        String::new()
-                    }
-                )
-            }),
+            Ok(r) => {
+                quit = r.ending.quits() || stop.load(Ordering::SeqCst);
+                all.suspend(|| match (&r.index, &r.outcome) {
+                    (Some(index), Some(outcome)) => println!(
+                        "episode {index} committed: {} frames at {} fps, outcome {outcome}, safe start {:.2} s{}",
+                        r.ticks,
+                        spec.fps,
+                        r.engage_s,
+                        if r.held_frames > 0 {
+                            format!(
+                                " ({} frames without telemetry hold the last values)",
+                                r.held_frames
+                            )
+                        } else {
+                            String::new()
+                        }
+                    ),
+                    _ => println!(
+                        "episode {}/{episodes} discarded ({} frames){}",
+                        e + 1,
+                        r.ticks,
+                        if quit { "" } else { "; recording it again" }
+                    ),
+                });
+                if r.index.is_some() {
+                    committed += 1;
+                } else {
+                    discarded += 1;
+                }
+            }
             Err(err) => {
                 pair.links.shutdown().await;
                 all.abandon();
@@ -127,20 +336,26 @@ pub(crate) async fn record_live(
         } else {
             hardware_links = Some(pair);
         }
-        if stop.load(Ordering::SeqCst) {
-            break;
-        }
     }
     all.finish();
-    if let Some(p) = hardware_links {
+    if let Some(mut p) = hardware_links {
+        // The session's last word: the arms hold until the operator lets them go.
+        if let Some(t) = term.as_ref() {
+            let prompt = "both arms holding; press Enter to power them off";
+            if let Err(e) = hold_for_enter(&mut p, &mut *t.lock().await, prompt, &all).await {
+                tracing::warn!("{e:#}");
+            }
+        }
         p.links.shutdown().await;
     }
     live.close().await;
     println!(
-        "{}: {} episodes, {} ticks",
+        "{}: {} episodes, {} frames ({} recorded now, {} discarded)",
         out.display(),
         writer.episode_count(),
-        writer.total_frames()
+        writer.total_frames(),
+        committed,
+        discarded
     );
     Ok(())
 }

@@ -1,0 +1,60 @@
+//! `hpm record` on the emulated rig with the operator's keys piped into stdin: `d⏎` discards
+//! the first episode (recorded again), `q⏎` ends the session after the episode it ends,
+//! which is kept with the rig's label; nothing else is recorded.
+#![cfg(feature = "rig")]
+
+use std::io::Write;
+use std::process::{Command, Stdio};
+
+#[test]
+fn piped_keys_discard_redo_and_quit() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("demos");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_hpm"))
+        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
+        .args([
+            "record",
+            "--rig",
+            "--task",
+            "tasks/pick-place-right-to-left.toml",
+        ])
+        .args(["--episodes", "3", "--duration", "2", "--out"])
+        .arg(&out)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run hpm record");
+    // Both keys are read before the first frame (the rig takes longer to start): the first
+    // ends the first episode at its first frame, the second the episode recorded again.
+    child
+        .stdin
+        .take()
+        .expect("stdin")
+        .write_all(b"d\nq\n")
+        .expect("keys");
+    let output = child.wait_with_output().expect("hpm record");
+    let text = String::from_utf8_lossy(&output.stdout);
+    println!("{text}{}", String::from_utf8_lossy(&output.stderr));
+    assert!(output.status.success());
+    assert!(
+        text.contains("episode 1/3 discarded (1 frames); recording it again"),
+        "{text}"
+    );
+    assert!(
+        text.contains("episode 0 committed: 1 frames at 1000 fps"),
+        "{text}"
+    );
+    assert!(
+        text.contains("1 episodes, 1 frames (1 recorded now, 1 discarded)"),
+        "{text}"
+    );
+    let ds = dataset::Dataset::open(&out).expect("open the dataset");
+    assert_eq!(ds.episodes().len(), 1);
+    assert_eq!(ds.episodes()[0].length, 1);
+    assert_ne!(
+        ds.episodes()[0].outcome,
+        "unlabelled",
+        "the rig's detector labels it"
+    );
+}
