@@ -49,7 +49,7 @@ use protocol::{
 };
 
 /// A frame with this board id in its header is for every board.
-pub const BROADCAST_BOARD_ID: u8 = 0xFF;
+pub use protocol::BROADCAST_BOARD_ID;
 
 /// Servo rate before any configuration, Hz.
 pub const DEFAULT_SERVO_HZ: u32 = 1000;

@@ -894,3 +894,41 @@ async fn a_killed_teleop_leaves_timeout_and_status_shows_it_unchanged() {
     pair.links.shutdown().await;
     stop_rig(&mut rig);
 }
+
+/// `hpm ports` on the rig's ptys and a port that does not exist: every board answers the
+/// broadcast Hello with its own id and is compatible; the missing port is named as such.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn hpm_ports_names_the_board_on_every_pty() {
+    let _one = one_at_a_time().await;
+    let mut rig = HilMock::start(TASK, &["--ideal-current-loop", "--seed", "5"]);
+    let missing = "/dev/hpm-no-such-port";
+    let mut args = vec!["ports".to_string()];
+    for arm in [ArmSide::Leader, ArmSide::Follower] {
+        args.extend(rig.ports(arm));
+    }
+    args.push(missing.into());
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    let text = hpm(&refs, Duration::from_secs(60));
+    println!("hpm ports:\n{}", text.trim());
+    for arm in [ArmSide::Leader, ArmSide::Follower] {
+        for (k, port) in rig.ports(arm).iter().enumerate() {
+            let line = text
+                .lines()
+                .find(|l| l.starts_with(&format!("{port}:")))
+                .unwrap_or_else(|| panic!("a line for {port}:\n{text}"));
+            assert!(
+                line.contains(&format!(": board {},", k + 1))
+                    && line.contains("compatible with this host")
+                    && !line.contains("NOT compatible"),
+                "{arm} board {}: {line}",
+                k + 1
+            );
+        }
+    }
+    assert!(
+        text.lines()
+            .any(|l| l.starts_with(&format!("{missing}: cannot open"))),
+        "{text}"
+    );
+    stop_rig(&mut rig);
+}

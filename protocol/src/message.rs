@@ -624,6 +624,10 @@ pub enum CalibrationFailure {
     Unsupported,
 }
 
+/// The board id every board accepts in a frame header besides its own: a host that does not
+/// know which board is on a port (a port probe) says Hello to it.
+pub const BROADCAST_BOARD_ID: u8 = 0xFF;
+
 /// The board's own settings, kept in its store (flash on a real board) across power cycles.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Schema)]
 pub struct BoardSettings {

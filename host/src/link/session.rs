@@ -35,36 +35,7 @@ impl<T: AsyncRead + AsyncWrite + Unpin> BoardSession<T> {
     /// up to `reply_timeout` for HelloAck and refuses a board with another protocol version,
     /// another schema hash or another id than `board_id`.
     pub async fn connect(io: T, board_id: u8, reply_timeout: Duration) -> Result<Self, LinkError> {
-        let mut link = FramedLink::new(io, board_id);
-        // A leading delimiter flushes whatever half frame the board's decoder holds.
-        link.send_raw(&[0]).await?;
-        let hello = ToBoard::Hello(Hello {
-            protocol_version: PROTOCOL_VERSION,
-            schema_hash: SCHEMA_HASH,
-        });
-        let deadline = tokio::time::Instant::now() + reply_timeout;
-        let mut sent = 0u32;
-        let ack = loop {
-            link.send(&hello).await?;
-            sent += 1;
-            let left = deadline.saturating_duration_since(tokio::time::Instant::now());
-            let pick = |m: &ToHost| match m {
-                ToHost::HelloAck(a) => Some(*a),
-                _ => None,
-            };
-            match wait_for(&mut link, left.min(HELLO_RESEND), "HelloAck", pick).await {
-                Ok(ack) => break ack,
-                Err(LinkError::Timeout { board, what, .. }) if left <= HELLO_RESEND => {
-                    return Err(LinkError::Timeout {
-                        board,
-                        what,
-                        timeout: reply_timeout,
-                    })
-                }
-                Err(LinkError::Timeout { .. }) => {}
-                Err(e) => return Err(e),
-            }
-        };
+        let (link, ack, sent) = hello(io, board_id, reply_timeout).await?;
         if ack.protocol_version != PROTOCOL_VERSION {
             return Err(LinkError::VersionMismatch {
                 board_version: ack.protocol_version,
@@ -90,6 +61,14 @@ impl<T: AsyncRead + AsyncWrite + Unpin> BoardSession<T> {
             late_acks: sent - 1,
             reply_timeout,
         })
+    }
+
+    /// Asks whatever board is on `io` who it is (Hello to [`protocol::BROADCAST_BOARD_ID`],
+    /// sent again as in [`BoardSession::connect`]) and returns its answer as it came, whatever
+    /// its id, protocol version or schema hash: for a port finder, which only reports.
+    pub async fn probe(io: T, reply_timeout: Duration) -> Result<HelloAck, LinkError> {
+        let (_, ack, _) = hello(io, protocol::BROADCAST_BOARD_ID, reply_timeout).await?;
+        Ok(ack)
     }
 
     /// What the board reported in the handshake.
@@ -271,6 +250,46 @@ impl<T: AsyncRead + AsyncWrite + Unpin> BoardSession<T> {
 }
 
 /// Receives frames until `pick` accepts one or `limit` passes.
+/// Says Hello to `board_id` on `io` (again every [`HELLO_RESEND`] while unanswered) and
+/// waits up to `reply_timeout` for a HelloAck: the link, the answer and the Hellos sent.
+async fn hello<T: AsyncRead + AsyncWrite + Unpin>(
+    io: T,
+    board_id: u8,
+    reply_timeout: Duration,
+) -> Result<(FramedLink<T>, HelloAck, u32), LinkError> {
+    let mut link = FramedLink::new(io, board_id);
+    // A leading delimiter flushes whatever half frame the board's decoder holds.
+    link.send_raw(&[0]).await?;
+    let hello = ToBoard::Hello(Hello {
+        protocol_version: PROTOCOL_VERSION,
+        schema_hash: SCHEMA_HASH,
+    });
+    let deadline = tokio::time::Instant::now() + reply_timeout;
+    let mut sent = 0u32;
+    let ack = loop {
+        link.send(&hello).await?;
+        sent += 1;
+        let left = deadline.saturating_duration_since(tokio::time::Instant::now());
+        let pick = |m: &ToHost| match m {
+            ToHost::HelloAck(a) => Some(*a),
+            _ => None,
+        };
+        match wait_for(&mut link, left.min(HELLO_RESEND), "HelloAck", pick).await {
+            Ok(ack) => break ack,
+            Err(LinkError::Timeout { board, what, .. }) if left <= HELLO_RESEND => {
+                return Err(LinkError::Timeout {
+                    board,
+                    what,
+                    timeout: reply_timeout,
+                })
+            }
+            Err(LinkError::Timeout { .. }) => {}
+            Err(e) => return Err(e),
+        }
+    };
+    Ok((link, ack, sent))
+}
+
 async fn wait_for<T, R>(
     link: &mut FramedLink<T>,
     limit: Duration,

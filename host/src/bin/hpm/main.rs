@@ -17,6 +17,7 @@ mod board_tools;
 mod demo;
 #[cfg(feature = "rig")]
 mod eval;
+mod ports;
 mod record;
 mod run_model;
 mod status;
@@ -202,6 +203,23 @@ enum Cmd {
         #[arg(long, default_value_t = 20.0, value_parser = host::setup::positive_seconds)]
         timeout: f64,
     },
+    /// Lists the serial ports (or probes the ports given) and asks each who is on it: board
+    /// id, joints, firmware version, protocol and schema hash, and whether this host can talk
+    /// to it
+    Ports {
+        /// Ports to probe (serial devices, ptys, `tcp:HOST:PORT`); default: every serial port
+        /// the system lists.
+        ports: Vec<String>,
+        /// Robot file (its `[link] baud` is the default rate).
+        #[arg(long, default_value = "robots/crane-x7.toml")]
+        robot: PathBuf,
+        /// Serial baud rate, bit/s (default: the robot file's `[link] baud`).
+        #[arg(long)]
+        baud: Option<u32>,
+        /// How long each port gets to answer, s.
+        #[arg(long, default_value_t = 1.0, value_parser = host::setup::positive_seconds)]
+        timeout: f64,
+    },
     /// Reads or changes one board's stored settings (id, baud, encoder, calibration).
     Config {
         #[command(subcommand)]
@@ -292,6 +310,12 @@ fn main() -> Result<()> {
                 timeout,
             } => board_tools::calibrate(board, current, timeout).await,
             Cmd::Config { cmd } => board_tools::config(cmd).await,
+            Cmd::Ports {
+                ports,
+                robot,
+                baud,
+                timeout,
+            } => ports::ports(ports, &robot, baud, timeout).await,
             Cmd::Train {
                 dataset,
                 out,
