@@ -180,6 +180,20 @@ impl Bilateral {
         &mut self,
         until: impl Future<Output = T>,
     ) -> Result<(T, HoldReport), HostError> {
+        let (out, report) = self.hold_until(until, |_| false).await?;
+        match out {
+            Some(out) => Ok((out, report)),
+            None => unreachable!("only `until` ends a hold without a `done`"),
+        }
+    }
+
+    /// [`Bilateral::hold_while`], also ended (with `None`) by `done`, asked after every cycle
+    /// held (e.g. a [`Deadline`] on the boards' clock).
+    pub async fn hold_until<T>(
+        &mut self,
+        until: impl Future<Output = T>,
+        mut done: impl FnMut(&PairLinks) -> bool,
+    ) -> Result<(Option<T>, HoldReport), HostError> {
         self.armed = false;
         self.coupling.restart();
         let arms = [
@@ -199,7 +213,7 @@ impl Bilateral {
         loop {
             let cycle = tokio::select! {
                 biased;
-                out = &mut until => return Ok((out, report)),
+                out = &mut until => return Ok((Some(out), report)),
                 r = self.links.control_cycle(true) => r,
             };
             let check = cycle.err().or_else(|| {
@@ -227,6 +241,9 @@ impl Bilateral {
             report.follower_drift = report
                 .follower_drift
                 .max(drift(&self.links.follower.theta, &start[1]));
+            if done(&self.links) {
+                return Ok((None, report));
+            }
         }
     }
 

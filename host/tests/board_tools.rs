@@ -88,3 +88,32 @@ fn calibrate_on_the_rig_prints_the_steps_and_the_result() {
     assert!((cols[5] - 0.6).abs() < 0.15, "L {} mH", cols[5]);
     assert_eq!(cols[7].abs(), 1.0);
 }
+
+/// `hpm hold --rig --duration 0.5`: both arms held for half a second of the boards' clock,
+/// then Stopped; the follower (no hand on it) stays within 0.01 rad of where it was. An
+/// unheld (Stopped) follower sags about 1 rad in 1.5 s on the rig.
+#[test]
+fn hold_keeps_the_follower_where_it_was() {
+    let out = hpm(&["hold", "--rig", "--duration", "0.5"]);
+    let t = text(&out);
+    println!("{t}");
+    assert!(out.status.success(), "{t}");
+    let line = t
+        .lines()
+        .find(|l| l.starts_with("held "))
+        .unwrap_or_else(|| panic!("a summary line:\n{t}"));
+    let follower: f64 = line
+        .split("follower ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("the follower's drift in: {line}"));
+    assert!(follower < 0.01, "{line}");
+    assert!(line.contains("both arms stopped"), "{line}");
+    let cycles: u64 = line
+        .split_whitespace()
+        .nth(1)
+        .and_then(|v| v.parse().ok())
+        .expect("cycles");
+    assert!((450..=550).contains(&cycles), "0.5 s at 1 kHz: {line}");
+}

@@ -17,11 +17,13 @@ mod board_tools;
 mod demo;
 #[cfg(feature = "rig")]
 mod eval;
+mod hold;
 mod ports;
 mod record;
 mod run_model;
 mod status;
 mod teleop;
+mod terminal;
 mod train;
 mod wiring;
 
@@ -119,6 +121,19 @@ enum Cmd {
         /// on ADDR (default 127.0.0.1:8765, this machine only).
         #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
         live: Option<SocketAddr>,
+    },
+    /// Both arms hold their pose (PositionHold with gravity compensation) until Enter or
+    /// Ctrl-C, or for --duration; then Stop, and how far each arm drifted
+    Hold {
+        #[command(flatten)]
+        rig: RigArgs,
+        /// Task file (rig only: the scene).
+        #[arg(long, default_value = "tasks/pick-place-right-to-left.toml")]
+        task: PathBuf,
+        /// Hold this many seconds of the boards' clock, then Stop (default: until Enter or
+        /// Ctrl-C).
+        #[arg(long, value_parser = host::setup::positive_seconds)]
+        duration: Option<f64>,
     },
     /// Record demonstrations into a LeRobotDataset v3 folder (appends if it exists).
     Record {
@@ -304,6 +319,11 @@ fn main() -> Result<()> {
                 live,
             } => record_live(rig, task, episodes, out, duration, live).await,
             Cmd::Status { rig, task, window } => status(rig, task, window).await,
+            Cmd::Hold {
+                rig,
+                task,
+                duration,
+            } => hold::hold(rig, task, duration).await,
             Cmd::Calibrate {
                 board,
                 current,

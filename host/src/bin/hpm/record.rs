@@ -8,6 +8,7 @@
 //! asked about. On hardware, both arms hold while the operator resets the scene and at the
 //! end of the session, until Enter.
 
+use crate::terminal::{hold_for_enter, Terminal};
 use crate::wiring::{ctrl_c_flag, load_robot, locate, LiveSlot, RigSlot, Setup};
 use crate::RigArgs;
 use anyhow::{Context, Result};
@@ -16,11 +17,9 @@ use host::record::{Ending, OperatorKey, Verdict};
 use host::state::ArmLayout;
 use host::task::TaskInfo;
 use indicatif::{ProgressBar, ProgressStyle};
-use std::io::{BufRead, IsTerminal};
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
-use tokio::sync::mpsc;
 
 /// `hpm record` without a live view and without keys (`hpm demo`: the rig's scripted
 /// operator and success detector do it all).
@@ -48,82 +47,6 @@ pub(crate) async fn record_live(
     record_session(args, task, episodes, out, duration, live, Some(keys)).await
 }
 
-/// Lines typed on stdin, read on a thread of their own (the terminal stays in line mode, so
-/// Ctrl-C stays a signal); `None` once at the end of input.
-struct Terminal {
-    lines: mpsc::UnboundedReceiver<Option<String>>,
-    closed: bool,
-    /// Whether a person is typing (stdin is a terminal): then the keys are shown.
-    attended: bool,
-}
-
-impl Terminal {
-    fn start() -> Terminal {
-        let (tx, lines) = mpsc::unbounded_channel();
-        let attended = std::io::stdin().is_terminal();
-        // A blocking read that outlives the session is harmless: the process exits past it.
-        std::thread::spawn(move || {
-            for line in std::io::stdin().lock().lines() {
-                let Ok(line) = line else { break };
-                if tx.send(Some(line)).is_err() {
-                    return;
-                }
-            }
-            let _ = tx.send(None);
-        });
-        Terminal {
-            lines,
-            closed: false,
-            attended,
-        }
-    }
-
-    /// A key typed since the last call, without waiting.
-    fn key(&mut self) -> Option<OperatorKey> {
-        while let Ok(line) = self.lines.try_recv() {
-            match line {
-                Some(l) => {
-                    if let Some(k) = OperatorKey::parse(&l) {
-                        return Some(k);
-                    }
-                }
-                None => self.closed = true,
-            }
-        }
-        None
-    }
-
-    /// Forgets what a person typed before now (keys meant for an earlier prompt); keys
-    /// piped in by a script are all kept, in order.
-    fn drain(&mut self) {
-        if !self.attended {
-            return;
-        }
-        while let Ok(line) = self.lines.try_recv() {
-            if line.is_none() {
-                self.closed = true;
-            }
-        }
-    }
-
-    /// The next line; `None` at the end of input or on Ctrl-C.
-    async fn line(&mut self) -> Option<String> {
-        if self.closed {
-            return None;
-        }
-        tokio::select! {
-            l = self.lines.recv() => match l {
-                Some(Some(l)) => Some(l),
-                _ => {
-                    self.closed = true;
-                    None
-                }
-            },
-            _ = tokio::signal::ctrl_c() => None,
-        }
-    }
-}
-
 /// Asks how an episode went until the answer is one (`s`, `f` or `d`); at the end of input
 /// or on Ctrl-C it is kept unlabelled (nothing recorded is lost to a closed terminal).
 async fn ask_verdict(term: &mut Terminal, ending: Ending, bar: &ProgressBar) -> Verdict {
@@ -145,36 +68,6 @@ async fn ask_verdict(term: &mut Terminal, ending: Ending, bar: &ProgressBar) -> 
             _ => bar.suspend(|| println!("type s, f or d, then Enter")),
         }
     }
-}
-
-/// Holds both arms until the operator answers `prompt` with Enter; false if they typed `q`
-/// or pressed Ctrl-C. With the input closed (nobody to answer) it neither holds nor waits.
-async fn hold_for_enter(
-    pair: &mut Bilateral,
-    term: &mut Terminal,
-    prompt: &str,
-    bar: &ProgressBar,
-) -> Result<bool> {
-    term.drain();
-    if term.closed {
-        return Ok(true);
-    }
-    bar.suspend(|| println!("{prompt}"));
-    let (answer, hold) = pair
-        .hold_while(term.line())
-        .await
-        .context("holding both arms")?;
-    tracing::info!(
-        cycles = hold.cycles,
-        "held; largest joint drift {:.4} rad (leader), {:.4} rad (follower)",
-        hold.leader_drift,
-        hold.follower_drift
-    );
-    Ok(match answer {
-        Some(l) => OperatorKey::parse(&l) != Some(OperatorKey::Quit),
-        // End of input: go on without asking; Ctrl-C: stop.
-        None => term.closed,
-    })
 }
 
 async fn record_session(

@@ -1,11 +1,14 @@
-//! `hpm teleop`: bilateral teleoperation until Ctrl-C or `--duration`, and the end-of-run
-//! summaries every command that moves the arms prints.
+//! `hpm teleop`: bilateral teleoperation until Ctrl-C or `--duration` (then, with a person at
+//! the terminal, both arms hold until Enter), and the end-of-run summaries every command that
+//! moves the arms prints.
 
+use crate::terminal::{hold_for_enter, Terminal};
 use crate::wiring::{ctrl_c_flag, locate, LiveSlot, RigSlot, Setup};
 use crate::RigArgs;
 use anyhow::{Context, Result};
 use host::pair::PairLinks;
 use host::task::TaskInfo;
+use indicatif::ProgressBar;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
@@ -63,6 +66,18 @@ pub(crate) async fn teleop(
         ticks += 1;
         live.pair(&pair, ticks as f64 * period);
     };
+    if result.is_ok() {
+        // At the bench the arms hold until the operator lets them go.
+        let mut term = Terminal::start();
+        if term.attended {
+            let prompt = "both arms holding; press Enter (or Ctrl-C) to power them off";
+            if let Err(e) =
+                hold_for_enter(&mut pair, &mut term, prompt, &ProgressBar::hidden()).await
+            {
+                tracing::warn!("{e:#}");
+            }
+        }
+    }
     let stopped = pair.disengage(Duration::from_secs(1)).await;
     live.status(&pair, ticks as f64 * period);
     live.close().await;

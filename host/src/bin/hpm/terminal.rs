@@ -1,0 +1,115 @@
+//! The operator's terminal: lines typed on stdin as keys and answers, and holding both arms
+//! until the operator answers.
+
+use anyhow::{Context, Result};
+use host::bilateral::Bilateral;
+use host::record::OperatorKey;
+use indicatif::ProgressBar;
+use std::io::{BufRead, IsTerminal};
+use tokio::sync::mpsc;
+
+/// Lines typed on stdin, read on a thread of their own (the terminal stays in line mode, so
+/// Ctrl-C stays a signal); `None` once at the end of input.
+pub(crate) struct Terminal {
+    lines: mpsc::UnboundedReceiver<Option<String>>,
+    pub(crate) closed: bool,
+    /// Whether a person is typing (stdin is a terminal): then the keys are shown.
+    pub(crate) attended: bool,
+}
+
+impl Terminal {
+    pub(crate) fn start() -> Terminal {
+        let (tx, lines) = mpsc::unbounded_channel();
+        let attended = std::io::stdin().is_terminal();
+        // A blocking read that outlives the session is harmless: the process exits past it.
+        std::thread::spawn(move || {
+            for line in std::io::stdin().lock().lines() {
+                let Ok(line) = line else { break };
+                if tx.send(Some(line)).is_err() {
+                    return;
+                }
+            }
+            let _ = tx.send(None);
+        });
+        Terminal {
+            lines,
+            closed: false,
+            attended,
+        }
+    }
+
+    /// A key typed since the last call, without waiting.
+    pub(crate) fn key(&mut self) -> Option<OperatorKey> {
+        while let Ok(line) = self.lines.try_recv() {
+            match line {
+                Some(l) => {
+                    if let Some(k) = OperatorKey::parse(&l) {
+                        return Some(k);
+                    }
+                }
+                None => self.closed = true,
+            }
+        }
+        None
+    }
+
+    /// Forgets what a person typed before now (keys meant for an earlier prompt); keys
+    /// piped in by a script are all kept, in order.
+    pub(crate) fn drain(&mut self) {
+        if !self.attended {
+            return;
+        }
+        while let Ok(line) = self.lines.try_recv() {
+            if line.is_none() {
+                self.closed = true;
+            }
+        }
+    }
+
+    /// The next line; `None` at the end of input or on Ctrl-C.
+    pub(crate) async fn line(&mut self) -> Option<String> {
+        if self.closed {
+            return None;
+        }
+        tokio::select! {
+            l = self.lines.recv() => match l {
+                Some(Some(l)) => Some(l),
+                _ => {
+                    self.closed = true;
+                    None
+                }
+            },
+            _ = tokio::signal::ctrl_c() => None,
+        }
+    }
+}
+
+/// Holds both arms until the operator answers `prompt` with Enter; false if they typed `q`
+/// or pressed Ctrl-C. With the input closed (nobody to answer) it neither holds nor waits.
+pub(crate) async fn hold_for_enter(
+    pair: &mut Bilateral,
+    term: &mut Terminal,
+    prompt: &str,
+    bar: &ProgressBar,
+) -> Result<bool> {
+    term.drain();
+    if term.closed {
+        return Ok(true);
+    }
+    bar.suspend(|| println!("{prompt}"));
+    let (answer, hold) = pair
+        .hold_while(term.line())
+        .await
+        .context("holding both arms")?;
+    tracing::info!(
+        cycles = hold.cycles,
+        "held; largest joint drift {:.4} rad (leader), {:.4} rad (follower)",
+        hold.leader_drift,
+        hold.follower_drift
+    );
+    Ok(match answer {
+        Some(l) => OperatorKey::parse(&l) != Some(OperatorKey::Quit),
+        // End of input: go on without asking; Ctrl-C: stop.
+        None => term.closed,
+    })
+}
