@@ -250,20 +250,27 @@ impl Bilateral {
     /// PositionHold commands for both arms: each arm's gravity compensation at its angles.
     fn send_hold(&mut self) {
         for arm in [ArmSide::Leader, ArmSide::Follower] {
-            let theta = self.links.state(arm).theta.clone();
-            let mut g = vec![0.0; theta.len()];
-            self.coupling.gravity(&theta, &mut g);
-            let cmds: Vec<JointCommand> = theta
-                .iter()
-                .zip(&g)
-                .map(|(&position, &compensation_torque)| JointCommand {
-                    position,
-                    compensation_torque,
-                    ..JointCommand::default()
-                })
-                .collect();
+            let cmds = self.hold_commands(arm);
             self.links.send(arm, &cmds);
         }
+    }
+
+    /// Commands that keep `arm` where it is: every joint's present angle as its reference
+    /// and the gravity compensation there (what PositionHold uses; a follower-mode board
+    /// holds on it too).
+    pub fn hold_commands(&mut self, arm: ArmSide) -> Vec<JointCommand> {
+        let theta = self.links.state(arm).theta.clone();
+        let mut g = vec![0.0; theta.len()];
+        self.coupling.gravity(&theta, &mut g);
+        theta
+            .iter()
+            .zip(&g)
+            .map(|(&position, &compensation_torque)| JointCommand {
+                position,
+                compensation_torque,
+                ..JointCommand::default()
+            })
+            .collect()
     }
 
     /// Stops both arms and waits (up to `limit`) until every board reports Stopped.

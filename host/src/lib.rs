@@ -5,7 +5,8 @@
 //! - [`pair`]: the links of a whole rig and the host's servo cycle with deadline tracking;
 //! - [`state`]: telemetry assembled into one state per arm per tick;
 //! - [`coupling`]: the bilateral relay with gravity compensation and the safe start;
-//! - [`bilateral`]: teleoperation on live links (arm, align, relay, stop);
+//! - [`bilateral`]: teleoperation on live links (arm, align, relay, hold, stop);
+//! - [`bench_moves`]: one joint moved at the bench (a jog, a torque test), the rest holding;
 //! - [`record`]: recording episodes into a LeRobotDataset v3 folder;
 //! - `live` (feature `foxglove`): a live view of the pair in Foxglove over its WebSocket;
 //! - [`execute`]: a trained planner in place of the leader arm (autonomous execution), in
@@ -21,6 +22,7 @@
 //! - `rig` (feature `rig`, default): the in-process emulated rig as board connectors.
 #![deny(missing_docs)]
 
+pub mod bench_moves;
 pub mod bilateral;
 pub mod calibration;
 pub mod command_ramp;

@@ -117,3 +117,119 @@ fn hold_keeps_the_follower_where_it_was() {
         .expect("cycles");
     assert!((450..=550).contains(&cycles), "0.5 s at 1 kHz: {line}");
 }
+
+/// The first number after `key` in `line`.
+fn number_after(line: &str, key: &str) -> f64 {
+    line.split(key)
+        .nth(1)
+        .and_then(|r| {
+            r.trim_start()
+                .split(|c: char| !(c.is_ascii_digit() || c == '.' || c == '-' || c == '+'))
+                .next()
+        })
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("a number after {key:?} in: {line}"))
+}
+
+/// `hpm jog` on the rig: the follower's joint2 moves 0.1 rad and back, each time ending
+/// within 0.01 rad of where it was asked to go, the arm's other joints still.
+#[test]
+fn jog_moves_one_joint_by_what_was_asked() {
+    for by in ["0.1", "-0.1"] {
+        let out = hpm(&["jog", "--rig", "--joint", "joint2", "--by", by]);
+        let t = text(&out);
+        assert!(out.status.success(), "{t}");
+        let line = t
+            .lines()
+            .find(|l| l.starts_with("follower joint2: "))
+            .unwrap_or_else(|| panic!("a summary line:\n{t}"));
+        println!("{line}");
+        let start = number_after(line, "joint2: ");
+        let target = number_after(line, "→ ");
+        let reached = number_after(line, "reached ");
+        let by: f64 = by.parse().unwrap();
+        assert!((target - start - by).abs() < 1e-3, "{line}");
+        assert!((reached - target).abs() < 0.01, "{line}");
+        assert!(
+            number_after(line, "other joints moved at most ") < 0.02,
+            "{line}"
+        );
+    }
+}
+
+/// `hpm torque-test` on the rig: joint1 turns the way the torque's sign says, both ways.
+#[test]
+fn torque_test_turns_the_joint_the_torques_way() {
+    for torque in ["0.5", "-0.5"] {
+        let out = hpm(&[
+            "torque-test",
+            "--rig",
+            "--joint",
+            "joint1",
+            "--torque",
+            torque,
+        ]);
+        let t = text(&out);
+        assert!(out.status.success(), "{t}");
+        let line = t
+            .lines()
+            .find(|l| l.starts_with("follower joint1: "))
+            .unwrap_or_else(|| panic!("a summary line:\n{t}"));
+        println!("{line}");
+        let moved = number_after(line, "moved ");
+        assert!(moved * torque.parse::<f64>().unwrap() > 0.01, "{line}");
+        assert!(line.contains("(the torque's direction)"), "{line}");
+    }
+}
+
+/// Jog and torque-test flags outside the robot file's limits are refused, named, before
+/// anything connects.
+#[test]
+fn jog_and_torque_test_refuse_what_the_limits_forbid() {
+    for (args, expect) in [
+        (
+            &["jog", "--rig", "--joint", "joint3", "--by", "0.1"][..],
+            "--joint joint3: not an active joint",
+        ),
+        (
+            &["jog", "--rig", "--joint", "joint2", "--by", "0.9"][..],
+            "--by 0.9: must be non-zero and at most 0.5 rad",
+        ),
+        (
+            &[
+                "jog", "--rig", "--joint", "joint2", "--by", "0.1", "--speed", "0",
+            ][..],
+            "--speed 0: must be in (0, 0.5] rad/s",
+        ),
+        (
+            &[
+                "torque-test",
+                "--rig",
+                "--joint",
+                "joint1",
+                "--torque",
+                "50",
+            ][..],
+            "--torque 50: must be non-zero and at most joint1's torque_max (10 N·m)",
+        ),
+        (
+            &[
+                "torque-test",
+                "--rig",
+                "--joint",
+                "joint1",
+                "--torque",
+                "0.5",
+                "--duration",
+                "3",
+            ][..],
+            "--duration 3: must be in (0, 1] s",
+        ),
+    ] {
+        let out = hpm(args);
+        let t = text(&out);
+        assert_eq!(out.status.code(), Some(1), "{args:?}: {t}");
+        assert!(t.contains(expect), "{args:?}: {t}");
+        assert!(!t.contains("panicked"), "{args:?}: {t}");
+    }
+}

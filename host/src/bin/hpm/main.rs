@@ -18,6 +18,7 @@ mod demo;
 #[cfg(feature = "rig")]
 mod eval;
 mod hold;
+mod joint_tools;
 mod ports;
 mod record;
 mod run_model;
@@ -134,6 +135,30 @@ enum Cmd {
         /// Ctrl-C).
         #[arg(long, value_parser = host::setup::positive_seconds)]
         duration: Option<f64>,
+    },
+    /// Moves one joint by a small angle at a safe speed (its arm's boards in follower mode
+    /// tracking the move, every other joint holding), within the robot file's limits
+    Jog {
+        #[command(flatten)]
+        joint: joint_tools::JointArgs,
+        /// How far, rad (signed; at most 0.5 either way).
+        #[arg(long, allow_negative_numbers = true)]
+        by: f64,
+        /// Speed, rad/s (at most 0.5 and the joint's velocity_max).
+        #[arg(long, default_value_t = 0.1)]
+        speed: f64,
+    },
+    /// Applies a small torque to one joint for a moment (its arm in Torque mode on gravity
+    /// compensation, the other arm holding) and says whether it turned the torque's way
+    TorqueTest {
+        #[command(flatten)]
+        joint: joint_tools::JointArgs,
+        /// Torque added to its gravity compensation, N·m (signed; at most its torque_max).
+        #[arg(long, allow_negative_numbers = true)]
+        torque: f64,
+        /// For how long, s (at most 1).
+        #[arg(long, default_value_t = 0.2)]
+        duration: f64,
     },
     /// Record demonstrations into a LeRobotDataset v3 folder (appends if it exists).
     Record {
@@ -324,6 +349,12 @@ fn main() -> Result<()> {
                 task,
                 duration,
             } => hold::hold(rig, task, duration).await,
+            Cmd::Jog { joint, by, speed } => joint_tools::jog(joint, by, speed).await,
+            Cmd::TorqueTest {
+                joint,
+                torque,
+                duration,
+            } => joint_tools::torque_test(joint, torque, duration).await,
             Cmd::Calibrate {
                 board,
                 current,

@@ -2,13 +2,12 @@
 //! the terminal, both arms hold until Enter), and the end-of-run summaries every command that
 //! moves the arms prints.
 
-use crate::terminal::{hold_for_enter, Terminal};
+use crate::terminal::hold_until_released;
 use crate::wiring::{ctrl_c_flag, locate, LiveSlot, RigSlot, Setup};
 use crate::RigArgs;
 use anyhow::{Context, Result};
 use host::pair::PairLinks;
 use host::task::TaskInfo;
-use indicatif::ProgressBar;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
@@ -67,16 +66,7 @@ pub(crate) async fn teleop(
         live.pair(&pair, ticks as f64 * period);
     };
     if result.is_ok() {
-        // At the bench the arms hold until the operator lets them go.
-        let mut term = Terminal::start();
-        if term.attended {
-            let prompt = "both arms holding; press Enter (or Ctrl-C) to power them off";
-            if let Err(e) =
-                hold_for_enter(&mut pair, &mut term, prompt, &ProgressBar::hidden()).await
-            {
-                tracing::warn!("{e:#}");
-            }
-        }
+        hold_until_released(&mut pair).await;
     }
     let stopped = pair.disengage(Duration::from_secs(1)).await;
     live.status(&pair, ticks as f64 * period);

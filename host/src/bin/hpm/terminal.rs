@@ -113,3 +113,15 @@ pub(crate) async fn hold_for_enter(
         None => term.closed,
     })
 }
+
+/// The end of a command that moved the arms, at the bench: with a person at the terminal,
+/// both arms hold until Enter (or Ctrl-C); without one, nothing (the caller stops them).
+pub(crate) async fn hold_until_released(pair: &mut Bilateral) {
+    let mut term = Terminal::start();
+    if term.attended {
+        let prompt = "both arms holding; press Enter (or Ctrl-C) to power them off";
+        if let Err(e) = hold_for_enter(pair, &mut term, prompt, &ProgressBar::hidden()).await {
+            tracing::warn!("{e:#}");
+        }
+    }
+}
