@@ -669,7 +669,7 @@ async fn a_dead_line_stops_both_arms_within_the_missed_cycles_limit() {
     let t = common::silence::expect_stop_after_missed_cycles(&mut pair, ArmSide::Follower, 3).await;
     let ms = |c: u32| f64::from(c) * 1e3 / f64::from(robot.boards.servo_hz);
     println!(
-        "over ptys (lockstep): limit {k} cycles; stopped in the {}th cycle the board missed, {} ticks after \
+        "over ptys (lockstep): limit {k} cycles; stopped {} cycles after the last one the board was in, {} ticks after \
          its last frame ({:.0} ms of rig time); every other board Stopped {} ticks after it \
          ({:.0} ms)",
         t.missed,

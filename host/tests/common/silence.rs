@@ -13,11 +13,12 @@ use std::time::{Duration, Instant};
 /// What [`expect_stop_after_missed_cycles`] measured.
 #[derive(Debug, Clone, Copy)]
 pub struct LossToStop {
-    /// Host servo cycles in a row in which the silent board sent nothing fresh, the cycle
-    /// that stopped the pair included: what the host judges (`missed_cycles_limit`).
+    /// Servo ticks the other boards ran from the last cycle the silent board sent fresh
+    /// telemetry in to the cycle that stopped the pair: what the host judges
+    /// (`missed_cycles_limit`; on a lockstep rig a cycle is a tick).
     pub missed: u32,
     /// Servo ticks from the silent board's last frame to the cycle the pair stopped in (the
-    /// error), on the other boards' ticks: `missed`, plus the cycles by which a starved host
+    /// error), on the other boards' ticks: `missed`, plus the ticks by which a starved host
     /// handled that last frame late.
     pub detected: u32,
     /// Servo ticks from its last frame to the last of the other boards' first frames
@@ -62,8 +63,10 @@ pub async fn expect_stop_after_missed_cycles(
     arm: ArmSide,
     board: u8,
 ) -> LossToStop {
-    // Cycles since the board's telemetry last changed, counted after every cycle of the
-    // safe start and of teleoperation (a cycle that fails is not seen: it is the last one).
+    // The other boards' tick (the host's servo clock) at the end of the last cycle in which
+    // the board's telemetry changed, looked at after every cycle of the safe start and of
+    // teleoperation: what the host counts its missed cycles from. (Counting cycles instead
+    // differs under load, when a cycle closes by its deadline before the clock moved.)
     let board_tick = |pair: &Bilateral| {
         pair.links
             .boards()
@@ -72,14 +75,12 @@ pub async fn expect_stop_after_missed_cycles(
             .and_then(|s| s.telemetry.as_ref().map(|t| t.tick))
     };
     let mut last_seen = None;
-    let mut quiet = 0u32;
+    let mut fresh_at = 0u32;
     let mut count = |pair: &Bilateral| {
         let tick = board_tick(pair);
         if tick != last_seen {
             last_seen = tick;
-            quiet = 0;
-        } else {
-            quiet += 1;
+            fresh_at = others_tick(pair, arm, board);
         }
     };
     let mut err = pair
@@ -96,7 +97,7 @@ pub async fn expect_stop_after_missed_cycles(
         }
     }
     let err = err.expect("the silent board must stop teleoperation");
-    let missed = quiet + 1;
+    let missed = others_tick(pair, arm, board).wrapping_sub(fresh_at);
     let at_error = Instant::now();
     println!("stopped by: {err}");
     assert!(
