@@ -192,85 +192,15 @@ impl Bilateral {
     pub async fn hold_until<T>(
         &mut self,
         until: impl Future<Output = T>,
-        mut done: impl FnMut(&PairLinks) -> bool,
+        done: impl FnMut(&PairLinks) -> bool,
     ) -> Result<(Option<T>, HoldReport), HostError> {
         self.armed = false;
-        self.coupling.restart();
-        let arms = [
-            (ArmSide::Leader, ArmMode::PositionHold),
-            (ArmSide::Follower, ArmMode::PositionHold),
-        ];
-        arm_and_wait(&mut self.links, &arms, EngageOptions::default().arm_timeout).await?;
-        let start = [
-            self.links.leader.theta.clone(),
-            self.links.follower.theta.clone(),
-        ];
-        let mut report = HoldReport::default();
-        // The first command answers the first telemetry in PositionHold (a lockstep rig
-        // holds its next tick for it).
-        self.send_hold();
-        let mut until = std::pin::pin!(until);
-        loop {
-            let cycle = tokio::select! {
-                biased;
-                out = &mut until => return Ok((Some(out), report)),
-                r = self.links.control_cycle(true) => r,
-            };
-            let check = cycle.err().or_else(|| {
-                self.links.fault().or_else(|| {
-                    self.links
-                        .off_mode(ArmSide::Leader, Mode::PositionHold)
-                        .or_else(|| self.links.off_mode(ArmSide::Follower, Mode::PositionHold))
-                })
-            });
-            if let Some(e) = check {
-                self.links.stop_all();
-                return Err(e);
-            }
-            self.send_hold();
-            self.links.finish_cycle();
-            report.cycles += 1;
-            let drift = |now: &[f32], then: &[f32]| {
-                now.iter()
-                    .zip(then)
-                    .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()))
-            };
-            report.leader_drift = report
-                .leader_drift
-                .max(drift(&self.links.leader.theta, &start[0]));
-            report.follower_drift = report
-                .follower_drift
-                .max(drift(&self.links.follower.theta, &start[1]));
-            if done(&self.links) {
-                return Ok((None, report));
-            }
-        }
+        hold_until(&mut self.links, &mut self.coupling, until, done).await
     }
 
-    /// PositionHold commands for both arms: each arm's gravity compensation at its angles.
-    fn send_hold(&mut self) {
-        for arm in [ArmSide::Leader, ArmSide::Follower] {
-            let cmds = self.hold_commands(arm);
-            self.links.send(arm, &cmds);
-        }
-    }
-
-    /// Commands that keep `arm` where it is: every joint's present angle as its reference
-    /// and the gravity compensation there (what PositionHold uses; a follower-mode board
-    /// holds on it too).
+    /// Commands that keep `arm` where it is ([`hold_commands`]).
     pub fn hold_commands(&mut self, arm: ArmSide) -> Vec<JointCommand> {
-        let theta = self.links.state(arm).theta.clone();
-        let mut g = vec![0.0; theta.len()];
-        self.coupling.gravity(&theta, &mut g);
-        theta
-            .iter()
-            .zip(&g)
-            .map(|(&position, &compensation_torque)| JointCommand {
-                position,
-                compensation_torque,
-                ..JointCommand::default()
-            })
-            .collect()
+        hold_commands(&self.links, &mut self.coupling, arm)
     }
 
     /// Stops both arms and waits (up to `limit`) until every board reports Stopped.
@@ -279,6 +209,94 @@ impl Bilateral {
         self.coupling.restart();
         self.links.stop_and_wait(limit).await
     }
+}
+
+/// Holds both arms of `links` where they are — PositionHold, each arm's gravity
+/// compensation (`coupling`'s model) streamed every cycle — until `until` completes (its
+/// output) or `done` holds after a cycle (`None`); returns that and how the arms held. The
+/// arms stay in PositionHold afterwards. A fault, a link lost or a board out of
+/// PositionHold stops both arms and is returned. Shared by teleoperation ([`Bilateral`]) and
+/// autonomous execution ([`crate::execute::Executor`]).
+pub async fn hold_until<T>(
+    links: &mut PairLinks,
+    coupling: &mut Coupling,
+    until: impl Future<Output = T>,
+    mut done: impl FnMut(&PairLinks) -> bool,
+) -> Result<(Option<T>, HoldReport), HostError> {
+    coupling.restart();
+    let arms = [
+        (ArmSide::Leader, ArmMode::PositionHold),
+        (ArmSide::Follower, ArmMode::PositionHold),
+    ];
+    arm_and_wait(links, &arms, EngageOptions::default().arm_timeout).await?;
+    let start = [links.leader.theta.clone(), links.follower.theta.clone()];
+    let mut report = HoldReport::default();
+    let send = |links: &mut PairLinks, coupling: &mut Coupling| {
+        for arm in [ArmSide::Leader, ArmSide::Follower] {
+            let cmds = hold_commands(links, coupling, arm);
+            links.send(arm, &cmds);
+        }
+    };
+    // The first command answers the first telemetry in PositionHold (a lockstep rig holds
+    // its next tick for it).
+    send(links, coupling);
+    let mut until = std::pin::pin!(until);
+    loop {
+        let cycle = tokio::select! {
+            biased;
+            out = &mut until => return Ok((Some(out), report)),
+            r = links.control_cycle(true) => r,
+        };
+        let check = cycle.err().or_else(|| {
+            links.fault().or_else(|| {
+                links
+                    .off_mode(ArmSide::Leader, Mode::PositionHold)
+                    .or_else(|| links.off_mode(ArmSide::Follower, Mode::PositionHold))
+            })
+        });
+        if let Some(e) = check {
+            links.stop_all();
+            return Err(e);
+        }
+        send(links, coupling);
+        links.finish_cycle();
+        report.cycles += 1;
+        let drift = |now: &[f32], then: &[f32]| {
+            now.iter()
+                .zip(then)
+                .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()))
+        };
+        report.leader_drift = report
+            .leader_drift
+            .max(drift(&links.leader.theta, &start[0]));
+        report.follower_drift = report
+            .follower_drift
+            .max(drift(&links.follower.theta, &start[1]));
+        if done(links) {
+            return Ok((None, report));
+        }
+    }
+}
+
+/// Commands that keep `arm` where it is: every joint's present angle as its reference and
+/// the gravity compensation there (`coupling`'s model; what PositionHold uses).
+pub fn hold_commands(
+    links: &PairLinks,
+    coupling: &mut Coupling,
+    arm: ArmSide,
+) -> Vec<JointCommand> {
+    let theta = &links.state(arm).theta;
+    let mut g = vec![0.0; theta.len()];
+    coupling.gravity(theta, &mut g);
+    theta
+        .iter()
+        .zip(&g)
+        .map(|(&position, &compensation_torque)| JointCommand {
+            position,
+            compensation_torque,
+            ..JointCommand::default()
+        })
+        .collect()
 }
 
 /// Arms every board of each `(arm, mode)` and takes link events until all of them report

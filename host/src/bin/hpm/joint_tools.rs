@@ -67,7 +67,7 @@ async fn with_pair<T>(
     let (robot, mut pair, _rig) = setup.bilateral();
     let result = f(&mut pair, robot.boards.servo_hz).await;
     if result.is_ok() {
-        hold_until_released(&mut pair).await;
+        hold_until_released(&mut pair.links, &mut pair.coupling).await;
     }
     pair.disengage(Duration::from_secs(1)).await;
     pair.links.shutdown().await;

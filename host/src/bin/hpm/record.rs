@@ -126,7 +126,14 @@ async fn record_session(
                             "reset the scene for episode {}, then press Enter (q⏎ ends the session); both arms holding",
                             e + 1
                         );
-                        hold_for_enter(&mut p, &mut *t.lock().await, &prompt, &all).await?
+                        hold_for_enter(
+                            &mut p.links,
+                            &mut p.coupling,
+                            &mut *t.lock().await,
+                            &prompt,
+                            &all,
+                        )
+                        .await?
                     }
                     None => true,
                 };
@@ -235,7 +242,15 @@ async fn record_session(
         // The session's last word: the arms hold until the operator lets them go.
         if let Some(t) = term.as_ref() {
             let prompt = "both arms holding; press Enter to power them off";
-            if let Err(e) = hold_for_enter(&mut p, &mut *t.lock().await, prompt, &all).await {
+            if let Err(e) = hold_for_enter(
+                &mut p.links,
+                &mut p.coupling,
+                &mut *t.lock().await,
+                prompt,
+                &all,
+            )
+            .await
+            {
                 tracing::warn!("{e:#}");
             }
         }

@@ -66,7 +66,7 @@ pub(crate) async fn teleop(
         live.pair(&pair, ticks as f64 * period);
     };
     if result.is_ok() {
-        hold_until_released(&mut pair).await;
+        hold_until_released(&mut pair.links, &mut pair.coupling).await;
     }
     let stopped = pair.disengage(Duration::from_secs(1)).await;
     live.status(&pair, ticks as f64 * period);

@@ -2,7 +2,8 @@
 //! until the operator answers.
 
 use anyhow::{Context, Result};
-use host::bilateral::Bilateral;
+use host::coupling::Coupling;
+use host::pair::PairLinks;
 use host::record::OperatorKey;
 use indicatif::ProgressBar;
 use std::io::{BufRead, IsTerminal};
@@ -87,7 +88,8 @@ impl Terminal {
 /// Holds both arms until the operator answers `prompt` with Enter; false if they typed `q`
 /// or pressed Ctrl-C. With the input closed (nobody to answer) it neither holds nor waits.
 pub(crate) async fn hold_for_enter(
-    pair: &mut Bilateral,
+    links: &mut PairLinks,
+    coupling: &mut Coupling,
     term: &mut Terminal,
     prompt: &str,
     bar: &ProgressBar,
@@ -97,10 +99,10 @@ pub(crate) async fn hold_for_enter(
         return Ok(true);
     }
     bar.suspend(|| println!("{prompt}"));
-    let (answer, hold) = pair
-        .hold_while(term.line())
+    let (answer, hold) = host::bilateral::hold_until(links, coupling, term.line(), |_| false)
         .await
         .context("holding both arms")?;
+    let answer = answer.flatten();
     tracing::info!(
         cycles = hold.cycles,
         "held; largest joint drift {:.4} rad (leader), {:.4} rad (follower)",
@@ -116,11 +118,12 @@ pub(crate) async fn hold_for_enter(
 
 /// The end of a command that moved the arms, at the bench: with a person at the terminal,
 /// both arms hold until Enter (or Ctrl-C); without one, nothing (the caller stops them).
-pub(crate) async fn hold_until_released(pair: &mut Bilateral) {
+pub(crate) async fn hold_until_released(links: &mut PairLinks, coupling: &mut Coupling) {
     let mut term = Terminal::start();
     if term.attended {
         let prompt = "both arms holding; press Enter (or Ctrl-C) to power them off";
-        if let Err(e) = hold_for_enter(pair, &mut term, prompt, &ProgressBar::hidden()).await {
+        let bar = ProgressBar::hidden();
+        if let Err(e) = hold_for_enter(links, coupling, &mut term, prompt, &bar).await {
             tracing::warn!("{e:#}");
         }
     }
