@@ -224,21 +224,61 @@ pub async fn hold_until<T>(
     mut done: impl FnMut(&PairLinks) -> bool,
 ) -> Result<(Option<T>, HoldReport), HostError> {
     coupling.restart();
-    let arms = [
-        (ArmSide::Leader, ArmMode::PositionHold),
-        (ArmSide::Follower, ArmMode::PositionHold),
-    ];
-    arm_and_wait(links, &arms, EngageOptions::default().arm_timeout).await?;
-    let start = [links.leader.theta.clone(), links.follower.theta.clone()];
-    let mut report = HoldReport::default();
     let send = |links: &mut PairLinks, coupling: &mut Coupling| {
         for arm in [ArmSide::Leader, ArmSide::Follower] {
             let cmds = hold_commands(links, coupling, arm);
             links.send(arm, &cmds);
         }
     };
-    // The first command answers the first telemetry in PositionHold (a lockstep rig holds
-    // its next tick for it).
+    // Arm PositionHold while answering every telemetry with hold commands: boards still
+    // energised in another mode need commands meanwhile (their watchdog, and a lockstep rig
+    // that holds its next tick until every energised board is commanded, which under load
+    // left the Arm undelivered and both sides waiting 30 s). A hold command is safe in any
+    // mode: it asks for the pose the arm is at.
+    let timeout = EngageOptions::default().arm_timeout;
+    let holding = |l: &PairLinks| {
+        l.all_in(ArmSide::Leader, Mode::PositionHold)
+            && l.all_in(ArmSide::Follower, Mode::PositionHold)
+    };
+    let deadline = Deadline::start(links, timeout);
+    let mut asked: Option<Instant> = None;
+    while !holding(links) {
+        if asked.is_none_or(|t| t.elapsed() >= Duration::from_millis(100)) {
+            for arm in [ArmSide::Leader, ArmSide::Follower] {
+                if !links.all_in(arm, Mode::PositionHold) {
+                    links.arm(arm, ArmMode::PositionHold);
+                }
+            }
+            asked = Some(Instant::now());
+        }
+        send(links, coupling);
+        let cycle = links.control_cycle(true).await;
+        if let Some(e) = cycle.err().or_else(|| links.fault()) {
+            links.stop_all();
+            return Err(e);
+        }
+        links.finish_cycle();
+        if !holding(links) && (deadline.expired(links) || deadline.wall_left().is_zero()) {
+            let (arm, board, mode) = links
+                .boards()
+                .iter()
+                .find_map(|s| {
+                    let mode = s.mode().unwrap_or(Mode::Stopped);
+                    (mode != Mode::PositionHold).then_some((s.arm, s.board, mode))
+                })
+                .unwrap_or((ArmSide::Leader, 0, Mode::Stopped));
+            links.stop_all();
+            return Err(HostError::ArmRefused {
+                arm,
+                board,
+                mode,
+                timeout,
+            });
+        }
+    }
+    let start = [links.leader.theta.clone(), links.follower.theta.clone()];
+    let mut report = HoldReport::default();
+    // The first command in PositionHold answers its first telemetry.
     send(links, coupling);
     let mut until = std::pin::pin!(until);
     loop {
