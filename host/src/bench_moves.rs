@@ -117,31 +117,12 @@ pub async fn jog(pair: &mut Bilateral, jog: &Jog, servo_hz: u32) -> Result<JogRe
         } else {
             0.0
         };
-        let theta = pair.links.state(jog.arm).theta.clone();
-        let mut g = vec![0.0; theta.len()];
-        pair.coupling.gravity(&theta, &mut g);
-        let cmds: Vec<JointCommand> = reference
-            .iter()
-            .zip(&g)
-            .enumerate()
-            .map(|(i, (&position, &compensation_torque))| JointCommand {
-                position,
-                velocity: if i == j { velocity } else { 0.0 },
-                torque: 0.0,
-                compensation_torque,
-            })
-            .collect();
-        pair.links.send(jog.arm, &cmds);
-        let hold = pair.hold_commands(other);
-        pair.links.send(other, &hold);
-        step(
-            pair,
-            &[
-                (jog.arm, Mode::BilateralFollower),
-                (other, Mode::PositionHold),
-            ],
-        )
-        .await?;
+        let mut cmds = pair.hold_commands(jog.arm);
+        for (c, &position) in cmds.iter_mut().zip(&reference) {
+            c.position = position;
+        }
+        cmds[j].velocity = velocity;
+        step(pair, jog.arm, &cmds, Mode::BilateralFollower).await?;
         let now = &pair.links.state(jog.arm).theta;
         max_lag = max_lag.max((now[j] - reference[j]).abs());
         others_moved = others_moved.max(moved_except(now, &start, Some(j)));
@@ -187,27 +168,9 @@ pub async fn torque_test(
         stopped_at_speed_limit: false,
     };
     while report.cycles < test.cycles {
-        let theta = pair.links.state(test.arm).theta.clone();
-        let mut g = vec![0.0; theta.len()];
-        pair.coupling.gravity(&theta, &mut g);
-        let cmds: Vec<JointCommand> = g
-            .iter()
-            .enumerate()
-            .map(|(i, &compensation_torque)| JointCommand {
-                position: theta[i],
-                torque: if i == j { test.torque } else { 0.0 },
-                compensation_torque,
-                ..JointCommand::default()
-            })
-            .collect();
-        pair.links.send(test.arm, &cmds);
-        let hold = pair.hold_commands(other);
-        pair.links.send(other, &hold);
-        step(
-            pair,
-            &[(test.arm, Mode::Torque), (other, Mode::PositionHold)],
-        )
-        .await?;
+        let mut cmds = pair.hold_commands(test.arm);
+        cmds[j].torque = test.torque;
+        step(pair, test.arm, &cmds, Mode::Torque).await?;
         report.cycles += 1;
         let state = pair.links.state(test.arm);
         report.moved = state.theta[j] - start[j];
@@ -240,15 +203,25 @@ fn moved_except(now: &[f32], from: &[f32], skip: Option<usize>) -> f32 {
         .fold(0.0, |m, (_, (a, b))| m.max((a - b).abs()))
 }
 
-/// One servo cycle with each arm expected in its mode: a fault, a link lost or a board out
-/// of its mode stops both arms and is returned.
-async fn step(pair: &mut Bilateral, modes: &[(ArmSide, Mode)]) -> Result<(), HostError> {
+/// One servo cycle: `cmds` to `arm` (expected in `mode`), the other arm held in
+/// PositionHold where it is. A fault, a link lost or a board out of its mode stops both arms
+/// and is returned.
+async fn step(
+    pair: &mut Bilateral,
+    arm: ArmSide,
+    cmds: &[JointCommand],
+    mode: Mode,
+) -> Result<(), HostError> {
+    let other = other(arm);
+    pair.links.send(arm, cmds);
+    let hold = pair.hold_commands(other);
+    pair.links.send(other, &hold);
     let links = &mut pair.links;
     let check = links.control_cycle(true).await.err().or_else(|| {
         links.fault().or_else(|| {
-            modes
-                .iter()
-                .find_map(|&(arm, mode)| links.off_mode(arm, mode))
+            links
+                .off_mode(arm, mode)
+                .or_else(|| links.off_mode(other, Mode::PositionHold))
         })
     });
     if let Some(e) = check {

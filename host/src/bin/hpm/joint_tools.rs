@@ -38,21 +38,25 @@ pub(crate) const JOG_MAX: f64 = 0.5;
 /// The longest torque test, s.
 pub(crate) const TORQUE_TEST_MAX_S: f64 = 1.0;
 
-/// Which joint of which arm, from the flags, with its limits: the joint must be active.
-fn joint(robot: &Robot, arm: &str, name: &str) -> Result<(ArmSide, usize, Limits)> {
-    let arm = match arm {
+/// The robot file, and which joint of which arm the flags name, with its limits: the joint
+/// must be active.
+fn joint(j: &JointArgs) -> Result<(Robot, ArmSide, usize, Limits)> {
+    let robot = crate::wiring::load_robot(&j.rig.robot)?;
+    let arm = match j.arm.as_str() {
         "leader" => ArmSide::Leader,
         _ => ArmSide::Follower,
     };
-    let layout = ArmLayout::of(robot);
-    let Some(k) = layout.names.iter().position(|n| n == name) else {
+    let layout = ArmLayout::of(&robot);
+    let Some(k) = layout.names.iter().position(|n| *n == j.joint) else {
         bail!(
-            "--joint {name}: not an active joint of {} (active: {})",
+            "--joint {}: not an active joint of {} (active: {})",
+            j.joint,
             robot.name,
             layout.names.join(", ")
         );
     };
-    Ok((arm, k, robot.joints[layout.active[k]].limits))
+    let limits = robot.joints[layout.active[k]].limits;
+    Ok((robot, arm, k, limits))
 }
 
 /// Opens the rig or the boards, runs `f` on the pair, then holds until Enter (a person at
@@ -76,14 +80,13 @@ async fn with_pair<T>(
 
 /// `hpm jog`.
 pub(crate) async fn jog(j: JointArgs, by: f64, speed: f64) -> Result<()> {
+    let (_, side, k, limits) = joint(&j)?;
     let JointArgs {
         rig: args,
         task,
         arm,
         joint: name,
     } = j;
-    let robot = crate::wiring::load_robot(&args.robot)?;
-    let (side, k, limits) = joint(&robot, &arm, &name)?;
     if !(by.is_finite() && by != 0.0 && by.abs() <= JOG_MAX) {
         bail!("--by {by}: must be non-zero and at most {JOG_MAX} rad either way");
     }
@@ -130,14 +133,13 @@ pub(crate) async fn jog(j: JointArgs, by: f64, speed: f64) -> Result<()> {
 
 /// `hpm torque-test`.
 pub(crate) async fn torque_test(j: JointArgs, torque: f64, duration: f64) -> Result<()> {
+    let (robot, side, k, limits) = joint(&j)?;
     let JointArgs {
         rig: args,
         task,
         arm,
         joint: name,
     } = j;
-    let robot = crate::wiring::load_robot(&args.robot)?;
-    let (side, k, limits) = joint(&robot, &arm, &name)?;
     if !(torque.is_finite() && torque != 0.0 && torque.abs() <= limits.torque_max) {
         bail!(
             "--torque {torque}: must be non-zero and at most {name}'s torque_max ({} N·m) either way",
