@@ -41,6 +41,7 @@ fn playback_reproduces_the_demonstration_it_replays() {
         &Expectation {
             robot: None,
             joints: None,
+            library: None,
         },
     )
     .unwrap();

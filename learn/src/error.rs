@@ -41,6 +41,25 @@ pub enum LearnError {
         /// What was found.
         found: String,
     },
+    /// A learning-based model was given a primitive library other than the one it was
+    /// trained with (its proportion head has one output per primitive of that library).
+    #[error(
+        "{model}: the learning-based model was trained with primitive library {trained}, but \
+         {library} is {found} (primitives added or removed since): its proportion head is sized \
+         to the library it was trained with; run it on that library, retrain it with \
+         `hpm train --primitives`, or use the sampling- or playback-based planner, which run \
+         on an edited library"
+    )]
+    LibraryChanged {
+        /// The model's manifest.
+        model: PathBuf,
+        /// The library folder given.
+        library: PathBuf,
+        /// The hash the model was trained with.
+        trained: String,
+        /// The library's hash now.
+        found: String,
+    },
     /// A configuration value is out of its valid range.
     #[error("configuration field `{field}` = {value}: {reason}")]
     Config {

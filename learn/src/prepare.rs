@@ -131,11 +131,16 @@ pub struct PrepareConfig {
     pub limit_margin: f32,
     /// Seed of the segment lengths.
     pub seed: u64,
+    /// A fixed normalisation (a primitive library's) instead of statistics of these
+    /// demonstrations; `None`: fitted to every demo's leader data.
+    pub normaliser: Option<Normaliser>,
 }
 
-/// Normalises the data (statistics and limits over every demo), builds the sample tables
-/// (upper-layer windows and baseline samples from `roles.target`, L-to-F samples from every
-/// demo) and cuts the primitives from `roles.primitive`.
+/// Normalises the data (statistics and limits over every demo, or a library's normaliser),
+/// builds the sample tables (upper-layer windows and baseline samples from `roles.target`,
+/// L-to-F samples from every demo) and cuts the primitives from `roles.primitive`. Either
+/// role may be empty (a primitive library has no target, a task model on a library no
+/// primitive demonstrations), not both.
 pub fn prepare(
     data: &Demonstrations,
     roles: &Roles,
@@ -161,12 +166,10 @@ pub fn prepare(
             found: p,
         });
     }
-    if roles.target.is_empty() || roles.primitive.is_empty() {
-        return Err(LearnError::Data(format!(
-            "{} target and {} primitive demonstrations: each role needs at least one",
-            roles.target.len(),
-            roles.primitive.len()
-        )));
+    if roles.target.is_empty() && roles.primitive.is_empty() {
+        return Err(LearnError::Data(
+            "no target and no primitive demonstration: nothing to train".into(),
+        ));
     }
     let dec = cfg.decimation.max(1);
     let n = cfg.horizon.max(1);
@@ -194,7 +197,17 @@ pub fn prepare(
         .iter()
         .flat_map(|e| e.leader.iter().copied())
         .collect();
-    let norm = Normaliser::fit(&all_leader, d, cfg.std_floor);
+    let norm = match &cfg.normaliser {
+        Some(n) if n.mean.len() == d && n.std.len() == d => n.clone(),
+        Some(n) => {
+            return Err(LearnError::Shape {
+                what: "normaliser channels".into(),
+                expected: d,
+                found: n.mean.len(),
+            })
+        }
+        None => Normaliser::fit(&all_leader, d, cfg.std_floor),
+    };
     let mut lo = vec![f32::INFINITY; d];
     let mut hi = vec![f32::NEG_INFINITY; d];
     for row in all_leader.chunks_exact(d) {
@@ -307,7 +320,7 @@ pub fn prepare(
             primitive_samples.push((train, val));
         }
     }
-    if target_steps.0.is_empty() || windows.0.is_empty() {
+    if !roles.target.is_empty() && (target_steps.0.is_empty() || windows.0.is_empty()) {
         return Err(LearnError::Data(format!(
             "target demonstrations are too short: a window needs {} ticks after the validation \
              split",
@@ -496,6 +509,7 @@ mod tests {
             segment_overlap: 0.25,
             limit_margin: 0.1,
             seed: 4,
+            normaliser: None,
         }
     }
 
@@ -649,10 +663,18 @@ mod tests {
             1.0,
         );
         assert_eq!(p.norm, all);
-        let bad = Roles {
+        // A primitive library has no target role, a task model on one no primitive role.
+        let library = Roles {
             target: vec![],
             primitive: vec![0],
         };
-        assert!(prepare(&data, &bad, &cfg()).is_err());
+        let p = prepare(&data, &library, &cfg()).expect("no target role");
+        assert!(p.windows.0.is_empty() && p.target_steps.0.is_empty());
+        assert!(!p.segments.is_empty());
+        let empty = Roles {
+            target: vec![],
+            primitive: vec![],
+        };
+        assert!(prepare(&data, &empty, &cfg()).is_err());
     }
 }

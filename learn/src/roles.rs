@@ -75,6 +75,21 @@ pub fn assign(
     Ok(Roles { target, primitive })
 }
 
+/// The target role alone, for a task model on a primitive library: `target_task`'s
+/// demonstrations, or every one when it is empty; no primitive demonstrations.
+pub fn target_only(data: &Demonstrations, target_task: &str) -> Result<Roles, LearnError> {
+    let target: Vec<usize> = (0..data.demos.len())
+        .filter(|&p| target_task.is_empty() || data.demos[p].task == target_task)
+        .collect();
+    if target.is_empty() {
+        return Err(missing(data, "target task", target_task));
+    }
+    Ok(Roles {
+        target,
+        primitive: Vec::new(),
+    })
+}
+
 fn missing(data: &Demonstrations, role: &str, task: &str) -> LearnError {
     LearnError::Data(format!(
         "{role} `{task}` has no episode among the {} episodes loaded (tasks: {})",

@@ -69,6 +69,7 @@ fn train_save_load_and_run_every_planner() {
     let expect = Expectation {
         robot: Some("test-arm".into()),
         joints: Some(2),
+        library: None,
     };
     let model = Model::load(&dir, &expect).expect("loads");
     assert_eq!(model.manifest().primitives.len(), 4);
@@ -118,6 +119,7 @@ fn train_save_load_and_run_every_planner() {
     let wrong_robot = Expectation {
         robot: Some("crane-x7".into()),
         joints: None,
+        library: None,
     };
     let err = Model::load(&dir, &wrong_robot)
         .expect_err("wrong robot")
@@ -129,6 +131,7 @@ fn train_save_load_and_run_every_planner() {
     let wrong_joints = Expectation {
         robot: None,
         joints: Some(7),
+        library: None,
     };
     let err = Model::load(&dir, &wrong_joints)
         .expect_err("wrong joints")
@@ -143,17 +146,17 @@ fn train_save_load_and_run_every_planner() {
     let text = std::fs::read_to_string(&mpath).expect("manifest");
     let mut json: serde_json::Value = serde_json::from_str(&text).expect("json");
     let nets = json["networks"].as_array_mut().expect("networks");
-    let ltof = nets
+    let base = nets
         .iter_mut()
-        .find(|n| n["name"] == "l_to_f")
-        .expect("l_to_f entry");
-    ltof["shape"]["sizes"][1] = serde_json::json!(33);
+        .find(|n| n["name"] == "baseline_lower")
+        .expect("baseline_lower entry");
+    base["shape"]["sizes"][1] = serde_json::json!(33);
     std::fs::write(&mpath, serde_json::to_string(&json).expect("json")).expect("write");
     let err = Model::load(&dir, &Expectation::default())
         .expect_err("bad shape")
         .to_string();
     assert!(
-        err.contains("l_to_f.0.weight") && err.contains("33"),
+        err.contains("baseline_lower.0.weight") && err.contains("33"),
         "{err}"
     );
     let _ = std::fs::remove_dir_all(&dir);

@@ -60,6 +60,7 @@ fn trains_from_a_dataset_folder() {
         &Expectation {
             robot: Some("test-arm".into()),
             joints: Some(2),
+            library: None,
         },
     )
     .expect("loads");

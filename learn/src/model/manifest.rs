@@ -81,6 +81,15 @@ pub struct EpisodeRoles {
     pub playback: Option<usize>,
 }
 
+/// The primitive library a task model was trained on.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct LibraryRef {
+    /// Its folder, relative to the model folder (or absolute).
+    pub path: String,
+    /// Its content hash when the model was trained ([`crate::model::Library::hash`]).
+    pub hash: String,
+}
+
 /// `manifest.json` of a model directory.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Manifest {
@@ -156,6 +165,12 @@ pub struct Manifest {
     /// from before): the host limits a planner's reference speed by a margin over it.
     #[serde(default)]
     pub demonstrated_speed: Vec<f32>,
+    /// The primitive library holding the model's primitives and L-to-F MLP (`None`: they are
+    /// stored in the model's own weights, as in models from before libraries). The model's
+    /// `primitives` table is then a copy of the library's at training time; loading replaces
+    /// it with the library's present one.
+    #[serde(default)]
+    pub primitive_library: Option<LibraryRef>,
     /// Training data.
     pub dataset: DatasetInfo,
     /// The training configuration, as JSON.

@@ -1,11 +1,15 @@
 //! Model directories: `manifest.json` + `weights.safetensors`, loading with checks, and the
 //! planners built from them.
 
+pub mod held_out;
+pub mod library;
 pub mod manifest;
 pub mod store;
 
+pub use held_out::HeldOutError;
+pub use library::{Library, LibraryManifest, LibraryPrimitive, LIBRARY_FILE};
 pub use manifest::{
-    DatasetInfo, EpisodeRoles, Manifest, NetworkEntry, NetworkShape, PrimitiveSegment,
+    DatasetInfo, EpisodeRoles, LibraryRef, Manifest, NetworkEntry, NetworkShape, PrimitiveSegment,
     FORMAT_VERSION,
 };
 pub use store::TensorStore;
@@ -113,6 +117,61 @@ pub struct Expectation {
     pub robot: Option<String>,
     /// Active joint count the model must have.
     pub joints: Option<usize>,
+    /// Primitive library to run the model on instead of the one its manifest names (only
+    /// for models trained on a library).
+    pub library: Option<PathBuf>,
+}
+
+impl Expectation {
+    /// Refuses a file (`file`: a model's or a library's manifest) of another format version
+    /// (`(found, written by this crate)`), robot or joint count than expected.
+    pub fn check(
+        &self,
+        file: &Path,
+        (version, current): (u32, u32),
+        robot: &str,
+        joints: usize,
+    ) -> Result<(), LearnError> {
+        let mismatch = |field: &str, expected: String, found: String| LearnError::Mismatch {
+            file: file.to_path_buf(),
+            field: field.into(),
+            expected,
+            found,
+        };
+        if version != current {
+            return Err(mismatch(
+                "format_version",
+                current.to_string(),
+                version.to_string(),
+            ));
+        }
+        if let Some(r) = self.robot.as_ref().filter(|r| r.as_str() != robot) {
+            return Err(mismatch("robot", r.clone(), robot.to_string()));
+        }
+        if let Some(j) = self.joints.filter(|&j| j != joints) {
+            return Err(mismatch("joints", j.to_string(), joints.to_string()));
+        }
+        Ok(())
+    }
+}
+
+/// The primitive library a loaded model runs on.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct LibraryInUse {
+    /// Its folder.
+    pub dir: PathBuf,
+    /// Its content hash now.
+    pub hash: String,
+    /// The hash the model was trained with: another one means the library was edited (or
+    /// another library given) since.
+    pub trained_hash: String,
+}
+
+impl LibraryInUse {
+    /// Whether the library is the one the model was trained with.
+    pub fn is_as_trained(&self) -> bool {
+        self.hash == self.trained_hash
+    }
 }
 
 /// A loaded, checked model directory.
@@ -121,6 +180,7 @@ pub struct Model {
     dir: PathBuf,
     manifest: Manifest,
     store: TensorStore,
+    library: Option<LibraryInUse>,
 }
 
 impl Model {
@@ -130,6 +190,7 @@ impl Model {
             dir: PathBuf::new(),
             manifest,
             store,
+            library: None,
         };
         m.check(Path::new(MANIFEST_FILE))?;
         Ok(m)
@@ -148,7 +209,9 @@ impl Model {
     }
 
     /// Reads a model directory and refuses it, naming file, field and value, if its robot,
-    /// joint count or any tensor shape does not match.
+    /// joint count or any tensor shape does not match. A model trained on a primitive
+    /// library gets the library's primitives and L-to-F MLP (from `expect.library`, or the
+    /// folder its manifest names), after checking that the library fits it.
     pub fn load(dir: &Path, expect: &Expectation) -> Result<Self, LearnError> {
         let mpath = dir.join(MANIFEST_FILE);
         let text = std::fs::read(&mpath).map_err(|e| LearnError::io(&mpath, e))?;
@@ -156,41 +219,70 @@ impl Model {
             path: mpath.clone(),
             source: e,
         })?;
+        expect.check(
+            &mpath,
+            (manifest.format_version, FORMAT_VERSION),
+            &manifest.robot,
+            manifest.joints,
+        )?;
         let mismatch = |field: &str, expected: String, found: String| LearnError::Mismatch {
             file: mpath.clone(),
             field: field.into(),
             expected,
             found,
         };
-        if manifest.format_version != FORMAT_VERSION {
-            return Err(mismatch(
-                "format_version",
-                FORMAT_VERSION.to_string(),
-                manifest.format_version.to_string(),
-            ));
-        }
-        if let Some(robot) = &expect.robot {
-            if &manifest.robot != robot {
-                return Err(mismatch("robot", robot.clone(), manifest.robot.clone()));
-            }
-        }
-        if let Some(j) = expect.joints {
-            if manifest.joints != j {
+        let mut store = TensorStore::load(&dir.join(WEIGHTS_FILE))?;
+        let mut manifest = manifest;
+        let library = match (&manifest.primitive_library, &expect.library) {
+            (None, None) => None,
+            (None, Some(lib)) => {
                 return Err(mismatch(
-                    "joints",
-                    j.to_string(),
-                    manifest.joints.to_string(),
-                ));
+                    "primitive_library",
+                    format!("a library, to run the model on {}", lib.display()),
+                    "none: the model stores its own primitives".into(),
+                ))
             }
-        }
-        let store = TensorStore::load(&dir.join(WEIGHTS_FILE))?;
+            (Some(r), given) => {
+                let lib_dir = given.clone().unwrap_or_else(|| dir.join(&r.path));
+                let lib = Library::load(&lib_dir, expect)?;
+                library::check_fits(&manifest, &mpath, &lib)?;
+                manifest.primitives = lib.manifest().segments();
+                manifest.networks.extend(lib.manifest().networks.clone());
+                store.absorb(lib.store().clone());
+                Some(LibraryInUse {
+                    dir: lib_dir,
+                    hash: lib.hash().to_string(),
+                    trained_hash: r.hash.clone(),
+                })
+            }
+        };
         let m = Self {
             dir: dir.to_path_buf(),
             manifest,
             store,
+            library,
         };
         m.check(&mpath)?;
         Ok(m)
+    }
+
+    /// Refuses a library other than the one the learning-based model was trained with: its
+    /// proportion head has one output per primitive of that library.
+    fn check_learning_library(&self) -> Result<(), LearnError> {
+        match &self.library {
+            Some(lib) if !lib.is_as_trained() => Err(LearnError::LibraryChanged {
+                model: self.dir.join(MANIFEST_FILE),
+                library: lib.dir.clone(),
+                trained: lib.trained_hash.clone(),
+                found: lib.hash.clone(),
+            }),
+            _ => Ok(()),
+        }
+    }
+
+    /// The primitive library the model runs on (`None`: it stores its own primitives).
+    pub fn library(&self) -> Option<&LibraryInUse> {
+        self.library.as_ref()
     }
 
     fn check(&self, mpath: &Path) -> Result<(), LearnError> {
@@ -218,10 +310,16 @@ impl Model {
         if m.decimation == 0 {
             return Err(bad("decimation", 1, 0));
         }
+        // The learning-based head's indices refer to the table it was trained with, which an
+        // edited library no longer has (its planner refuses such a library).
+        let as_trained = self
+            .library
+            .as_ref()
+            .is_none_or(LibraryInUse::is_as_trained);
         if let Some(&p) = m
             .learning_primitives
             .iter()
-            .find(|&&p| p >= m.primitives.len())
+            .find(|&&p| as_trained && p >= m.primitives.len())
         {
             return Err(LearnError::Mismatch {
                 file: mpath.to_path_buf(),
@@ -355,8 +453,10 @@ impl Model {
     }
 
     fn primitives(&self) -> Result<Vec<Mlp>, LearnError> {
-        (0..self.manifest.primitives.len())
-            .map(|p| self.mlp(&names::primitive(p), 1))
+        self.manifest
+            .primitives
+            .iter()
+            .map(|p| self.mlp(&names::primitive(p.index), 1))
             .collect()
     }
 
@@ -368,7 +468,7 @@ impl Model {
         self.manifest
             .learning_primitives
             .iter()
-            .map(|&p| self.mlp(&names::primitive(p), 1))
+            .map(|&p| self.mlp(&names::primitive(self.manifest.primitives[p].index), 1))
             .collect()
     }
 
@@ -409,15 +509,18 @@ impl Model {
                 )?
                 .with_residual(residual, lower),
             ),
-            PlannerKind::Learning => Box::new(
-                LearningPlanner::new(
-                    self.lstm(names::LEARNING_UPPER)?,
-                    self.learning_primitives()?,
-                    norm,
-                    self.limits(),
-                )?
-                .with_residual(residual, lower),
-            ),
+            PlannerKind::Learning => {
+                self.check_learning_library()?;
+                Box::new(
+                    LearningPlanner::new(
+                        self.lstm(names::LEARNING_UPPER)?,
+                        self.learning_primitives()?,
+                        norm,
+                        self.limits(),
+                    )?
+                    .with_residual(residual, lower),
+                )
+            }
             PlannerKind::Sampling => Box::new(
                 SamplingPlanner::sampling(
                     self.lstm(names::UPPER)?,

@@ -67,8 +67,8 @@ impl TensorStore {
         }
     }
 
-    /// Writes the store to `path` (via a temporary file and a rename).
-    pub fn save(&self, path: &Path) -> Result<(), LearnError> {
+    /// The safetensors file's bytes (tensors in name order: the same store, the same bytes).
+    pub fn to_bytes(&self) -> Result<Vec<u8>, LearnError> {
         let bytes: Vec<(String, Vec<u8>, Vec<usize>)> = self
             .tensors
             .iter()
@@ -80,22 +80,43 @@ impl TensorStore {
         let mut views = Vec::with_capacity(bytes.len());
         for (k, b, s) in &bytes {
             let v = TensorView::new(Dtype::F32, s.clone(), b).map_err(|e| LearnError::Weights {
-                path: path.to_path_buf(),
+                path: self.origin.clone(),
                 message: format!("{k}: {e}"),
             })?;
             views.push((k.clone(), v));
         }
-        let data = safetensors::serialize(views, None).map_err(|e| LearnError::Weights {
-            path: path.to_path_buf(),
+        safetensors::serialize(views, None).map_err(|e| LearnError::Weights {
+            path: self.origin.clone(),
             message: e.to_string(),
-        })?;
-        write_atomic(path, &data)
+        })
+    }
+
+    /// Writes the store to `path` (via a temporary file and a rename).
+    pub fn save(&self, path: &Path) -> Result<(), LearnError> {
+        write_atomic(path, &self.to_bytes()?)
+    }
+
+    /// Moves every tensor of `other` into this store (replacing tensors of the same name).
+    pub fn absorb(&mut self, other: TensorStore) {
+        self.tensors.extend(other.tensors);
+    }
+
+    /// Removes every tensor whose name starts with `prefix`; returns how many.
+    pub fn remove_prefix(&mut self, prefix: &str) -> usize {
+        let before = self.tensors.len();
+        self.tensors.retain(|k, _| !k.starts_with(prefix));
+        before - self.tensors.len()
     }
 
     /// Reads a store written by [`save`](Self::save); only F32 tensors are accepted.
     pub fn load(path: &Path) -> Result<Self, LearnError> {
         let bytes = std::fs::read(path).map_err(|e| LearnError::io(path, e))?;
-        let st = SafeTensors::deserialize(&bytes).map_err(|e| LearnError::Weights {
+        Self::from_bytes(&bytes, path)
+    }
+
+    /// Parses the bytes of a safetensors file read from `path` (named in errors).
+    pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<Self, LearnError> {
+        let st = SafeTensors::deserialize(bytes).map_err(|e| LearnError::Weights {
             path: path.to_path_buf(),
             message: e.to_string(),
         })?;

@@ -178,6 +178,32 @@ impl FlatMlp {
         Ok(Self { layers })
     }
 
+    /// Primitive `id`'s weights as stored in a library.
+    fn from_store(
+        store: &crate::model::TensorStore,
+        m: &crate::model::LibraryManifest,
+        id: usize,
+    ) -> Result<Self, LearnError> {
+        let name = crate::model::names::primitive(id);
+        let sizes = m
+            .networks
+            .iter()
+            .find_map(|n| match &n.shape {
+                crate::model::NetworkShape::Mlp { sizes } if n.name == name => Some(sizes),
+                _ => None,
+            })
+            .ok_or_else(|| LearnError::Data(format!("library has no MLP `{name}`")))?;
+        let layers = (0..sizes.len() - 1)
+            .map(|k| {
+                let (i, o) = (sizes[k], sizes[k + 1]);
+                let w = store.get(&format!("{name}.{k}.weight"), &[i, o])?.to_vec();
+                let b = store.get(&format!("{name}.{k}.bias"), &[o])?.to_vec();
+                Ok((w, b, i, o))
+            })
+            .collect::<Result<_, LearnError>>()?;
+        Ok(Self { layers })
+    }
+
     /// Runs `rows` rows of `input`; `acts[l]` gets layer `l`'s output (activated but for the
     /// last layer, whose output is the network's).
     fn forward(&self, input: &[f32], rows: usize, act: Activation, acts: &mut Vec<Vec<f32>>) {
@@ -257,6 +283,29 @@ impl PrimitiveBank {
                 .map(FlatMlp::from_net)
                 .collect::<Result<_, _>>()?,
             activation,
+        })
+    }
+
+    /// The primitives at table positions `positions` of `library`, with its activation.
+    pub fn from_library(
+        library: &crate::model::Library,
+        positions: &[usize],
+    ) -> Result<Self, LearnError> {
+        let m = library.manifest();
+        let prims = positions
+            .iter()
+            .map(|&p| {
+                let id = m.primitives.get(p).map(|q| q.id).ok_or(LearnError::Shape {
+                    what: "learning-based primitive position".into(),
+                    expected: m.primitives.len(),
+                    found: p,
+                })?;
+                FlatMlp::from_store(library.store(), m, id)
+            })
+            .collect::<Result<_, _>>()?;
+        Ok(Self {
+            prims,
+            activation: m.activation,
         })
     }
 

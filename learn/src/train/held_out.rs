@@ -12,49 +12,12 @@ use super::nets::{matrix, to_vec, LstmNet, MlpNet};
 use crate::error::LearnError;
 use crate::gripper;
 use crate::kernels::Activation;
+pub use crate::model::HeldOutError;
 use crate::prepare::{Prepared, SampleAt};
 use burn::tensor::Device;
-use serde::Serialize;
 
 /// Held-out samples evaluated per network at most (a seeded-free, evenly strided subset).
 const MAX_SAMPLES: usize = 20_000;
-
-/// One network's held-out error beside persistence.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct HeldOutError {
-    /// Network name.
-    pub network: String,
-    /// Held-out samples (model steps) evaluated.
-    pub samples: usize,
-    /// Per channel `[θ… ω… τ…]`, the network's MSE (normalised units).
-    pub model: Vec<f64>,
-    /// Per channel, persistence's MSE.
-    pub persistence: Vec<f64>,
-}
-
-impl HeldOutError {
-    fn part(v: &[f64], which: usize) -> f64 {
-        let j = v.len() / 3;
-        let s = &v[which * j..(which + 1) * j];
-        s.iter().sum::<f64>() / j.max(1) as f64
-    }
-
-    /// Mean over joints of `[θ, ω, τ]` MSE: (network, persistence).
-    pub fn by_kind(&self) -> [(f64, f64); 3] {
-        [0, 1, 2].map(|k| (Self::part(&self.model, k), Self::part(&self.persistence, k)))
-    }
-
-    /// Network θ MSE over persistence θ MSE (below 1: it beats "no change").
-    pub fn theta_ratio(&self) -> f64 {
-        let [(m, p), _, _] = self.by_kind();
-        m / p
-    }
-
-    /// Whether it beats persistence on the joint angles.
-    pub fn beats_persistence(&self) -> bool {
-        self.theta_ratio() < 1.0
-    }
-}
 
 /// Evenly strided subset of at most [`MAX_SAMPLES`].
 fn subset(at: &[SampleAt]) -> Vec<SampleAt> {
@@ -411,6 +374,7 @@ mod tests {
             segment_overlap: 0.25,
             limit_margin: 0.1,
             seed: 1,
+            normaliser: None,
         };
         let prepared = prepare(&data, &Roles::every(5), &cfg).expect("valid data");
         assert!(!prepared.windows.1.is_empty(), "an episode is held out");

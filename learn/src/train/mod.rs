@@ -18,6 +18,7 @@ pub mod bptt;
 pub mod config;
 pub mod fit;
 pub mod held_out;
+pub mod library;
 mod matmul;
 pub mod nets;
 pub mod plot;
@@ -26,14 +27,14 @@ mod upper;
 
 pub use config::{LstmSize, MlpSize, TrainConfig, UpperSelection};
 pub use fit::Curve;
-pub use held_out::HeldOutError;
 
 use crate::error::LearnError;
 use crate::model::{
-    names, DatasetInfo, EpisodeRoles, Manifest, Model, TensorStore, FORMAT_VERSION,
+    names, DatasetInfo, EpisodeRoles, HeldOutError, Library, LibraryRef, Manifest, Model,
+    TensorStore, FORMAT_VERSION,
 };
 use crate::prepare::{prepare, Demonstrations, PrepareConfig, Prepared, SampleAt};
-use crate::roles::{assign, spread};
+use crate::roles::{assign, spread, target_only};
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 use fit::{fit, BurnLearner, NoiseRng, Selection};
@@ -68,6 +69,20 @@ pub struct NetworkSummary {
     pub final_train: f64,
     /// Wall time spent training it, s.
     pub seconds: f64,
+}
+
+impl NetworkSummary {
+    /// The summary of a trained network's loss curve.
+    pub fn of(c: &Curve) -> Self {
+        Self {
+            name: c.name.clone(),
+            epochs: c.train.len(),
+            best_epoch: c.best_epoch + 1,
+            best_validation: c.validation.get(c.best_epoch).copied().unwrap_or(f64::NAN),
+            final_train: c.train.last().copied().unwrap_or(f64::NAN),
+            seconds: c.seconds,
+        }
+    }
 }
 
 /// What `train` produced.
@@ -277,8 +292,8 @@ impl Ctx<'_> {
 
 /// Reads the LeRobotDataset v3 folder `dataset_dir` (episodes filtered by
 /// `config.outcomes`), trains every network on the episodes of its role (`config.target_task`,
-/// `config.primitive_tasks`) and writes the model directory `model_dir`.
-/// This is what `hpm train` calls.
+/// `config.primitive_tasks`) and writes the model directory `model_dir`, its primitives in the
+/// library `model_dir/primitives`. This is what `hpm train` calls.
 pub fn train(
     config: &TrainConfig,
     dataset_dir: &Path,
@@ -287,6 +302,40 @@ pub fn train(
 ) -> Result<TrainReport, LearnError> {
     let data = load_demonstrations(dataset_dir, &config.outcomes)?;
     train_demonstrations(config, &data, model_dir, progress)
+}
+
+/// Like [`train`], on the primitives of an existing library (`hpm train --primitives`): only
+/// the task's networks are trained (upper LSTMs, baseline, learning-based head), with the
+/// library's normaliser; the model records the library's path and hash.
+pub fn train_on_library(
+    config: &TrainConfig,
+    dataset_dir: &Path,
+    library_dir: &Path,
+    model_dir: &Path,
+    progress: Progress,
+) -> Result<TrainReport, LearnError> {
+    let data = load_demonstrations(dataset_dir, &config.outcomes)?;
+    let library = Library::load(
+        library_dir,
+        &crate::model::Expectation {
+            robot: Some(data.robot.clone()),
+            joints: Some(data.joint_names.len()),
+            library: None,
+        },
+    )?;
+    train_demonstrations_on(config, &data, &library, model_dir, progress)
+}
+
+/// Trains the task's networks of `config.target_task` in `data` on `library` (saved: its
+/// folder is what the model refers to) and writes the model directory `model_dir`.
+pub fn train_demonstrations_on(
+    config: &TrainConfig,
+    data: &Demonstrations,
+    library: &Library,
+    model_dir: &Path,
+    progress: Progress,
+) -> Result<TrainReport, LearnError> {
+    train_task(config, data, library, model_dir, progress, Vec::new())
 }
 
 /// Loads the episodes of a dataset folder whose outcome is in `outcomes` (all if empty).
@@ -343,19 +392,12 @@ fn prepare_config(config: &TrainConfig, decimation: usize) -> PrepareConfig {
         segment_overlap: config.segment_overlap,
         limit_margin: config.limit_margin,
         seed: config.seed,
+        normaliser: None,
     }
 }
 
-/// Trains every network on the demonstrations of its role in `data` and writes the model
-/// directory `model_dir` (`manifest.json`, `weights.safetensors` with the networks and the
-/// playback reference, `loss.png`, `training.json`).
-pub fn train_demonstrations(
-    config: &TrainConfig,
-    data: &Demonstrations,
-    model_dir: &Path,
-    progress: Progress,
-) -> Result<TrainReport, LearnError> {
-    let started = Instant::now();
+/// Servo ticks per model step for `config` on recordings at `data`'s rate.
+fn decimation_of(config: &TrainConfig, data: &Demonstrations) -> Result<usize, LearnError> {
     config.validate()?;
     if !(data.servo_rate_hz > 0.0 && data.servo_rate_hz.is_finite()) {
         return Err(LearnError::Data(format!(
@@ -363,12 +405,12 @@ pub fn train_demonstrations(
             data.servo_rate_hz
         )));
     }
-    let decimation = ((data.servo_rate_hz * config.model_period_s).round() as usize).max(1);
-    let roles = assign(data, &config.target_task, &config.primitive_tasks)?;
-    let prepared = prepare(data, &roles, &prepare_config(config, decimation))?;
-    let device = Device::flex().autodiff();
-    let mut init = Init::new(config.seed);
-    let bar = match progress {
+    Ok(((data.servo_rate_hz * config.model_period_s).round() as usize).max(1))
+}
+
+/// The progress bar training draws (hidden for [`Progress::Hidden`]).
+fn progress_bar(progress: Progress) -> ProgressBar {
+    match progress {
         Progress::Bars => {
             let b = ProgressBar::new(1);
             if let Ok(style) = ProgressStyle::with_template(
@@ -379,10 +421,94 @@ pub fn train_demonstrations(
             b
         }
         Progress::Hidden => ProgressBar::hidden(),
+    }
+}
+
+/// `target` as seen from the folder `from` (`../primitives`), or `target` made absolute
+/// where the two share no root.
+pub fn relative_path(from: &Path, target: &Path) -> String {
+    let absolute = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
+    let (from, target) = (absolute(from), absolute(target));
+    let (f, t): (Vec<_>, Vec<_>) = (from.components().collect(), target.components().collect());
+    let common = f.iter().zip(&t).take_while(|(a, b)| a == b).count();
+    if common == 0 {
+        return target.display().to_string();
+    }
+    let mut rel = PathBuf::new();
+    for _ in common..f.len() {
+        rel.push("..");
+    }
+    for c in &t[common..] {
+        rel.push(c.as_os_str());
+    }
+    rel.display().to_string()
+}
+
+/// Folder, inside a model folder, of the library `hpm train` trains without `--primitives`.
+pub const INLINE_LIBRARY_DIR: &str = "primitives";
+
+/// Trains every network on the demonstrations of its role in `data`: first the primitive
+/// library into `model_dir/primitives` ([`library::train_library`]), then the task's networks
+/// on it, and writes the model directory `model_dir` (`manifest.json`, `weights.safetensors`
+/// with the task's networks and the playback reference, `loss.png`, `training.json`).
+pub fn train_demonstrations(
+    config: &TrainConfig,
+    data: &Demonstrations,
+    model_dir: &Path,
+    progress: Progress,
+) -> Result<TrainReport, LearnError> {
+    let started = Instant::now();
+    let lib_dir = model_dir.join(INLINE_LIBRARY_DIR);
+    let primitive = assign(data, &config.target_task, &config.primitive_tasks)?.primitive;
+    let trained = library::train_library(config, data, &primitive, &lib_dir, progress)?;
+    let mut report = train_task(
+        config,
+        data,
+        &trained.library,
+        model_dir,
+        progress,
+        trained.curves,
+    )?;
+    report.networks.extend(trained.report.networks);
+    report.warnings.extend(trained.report.warnings);
+    report.seconds = started.elapsed().as_secs_f64();
+    Ok(report)
+}
+
+/// Trains the task's networks of `config.target_task` on `library` and writes the model
+/// directory; `library_curves` (the library's own, when it was trained alongside) join the
+/// loss plot and `training.json`.
+fn train_task(
+    config: &TrainConfig,
+    data: &Demonstrations,
+    library: &Library,
+    model_dir: &Path,
+    progress: Progress,
+    library_curves: Vec<Curve>,
+) -> Result<TrainReport, LearnError> {
+    let started = Instant::now();
+    let reference = LibraryRef {
+        path: relative_path(model_dir, library.dir()),
+        hash: library.hash().to_string(),
     };
+    let decimation = decimation_of(config, data)?;
+    let lib = library.manifest();
+    library::check_config(config, decimation, library)?;
+    let roles = target_only(data, &config.target_task)?;
+    let prepared = prepare(
+        data,
+        &roles,
+        &PrepareConfig {
+            normaliser: Some(lib.normaliser.clone()),
+            ..prepare_config(config, decimation)
+        },
+    )?;
+    let device = Device::flex().autodiff();
+    let mut init = Init::new(config.seed);
+    let bar = progress_bar(progress);
     let d = prepared.dim;
     let n = prepared.horizon;
-    let np = prepared.segments.len();
+    let np = lib.primitives.len();
     let learning_subset = spread(np, config.learning_primitives);
     let mut ctx = Ctx {
         cfg: config,
@@ -395,7 +521,6 @@ pub fn train_demonstrations(
     let mut networks = Vec::new();
     let seed = |k: u64| config.seed.wrapping_mul(1_000_003).wrapping_add(k);
     let free_run_steps = (FREE_RUN_S / config.model_period_s).round().max(1.0) as usize;
-
     let upper_net = |init: &mut Init| {
         LstmNet::new(
             d,
@@ -499,65 +624,23 @@ pub fn train_demonstrations(
         &prepared.target_steps.1,
         &plain,
     )?);
-    let mut primitive_held_out = Vec::new();
-
-    let mut prims = Vec::with_capacity(np);
-    for k in 0..np {
-        let m = MlpNet::new(&lower_sizes, &mut init, &device);
-        let name = names::primitive(k);
-        let m = ctx.run(
-            m,
-            &name,
-            seed(100 + k as u64),
-            &prepared.primitive_samples[k],
-            None,
-            Ctx::lower_loss,
-        )?;
-        networks.push(m.valid().export(&name, &mut store)?);
-        primitive_held_out.extend(held_out::mlp_error(
-            &prepared,
-            &m.valid(),
-            held_out::MlpKind::Lower,
-            config.activation,
-            &name,
-            &prepared.primitive_samples[k].1,
-            &plain,
-        )?);
-        prims.push(m.no_grad());
-    }
-
-    let ltof = MlpNet::new(&mlp_sizes(2 * d, config.l_to_f, d), &mut init, &device);
-    let ltof = ctx.run(
-        ltof,
-        names::L_TO_F,
-        seed(3),
-        &prepared.all_steps,
-        None,
-        Ctx::ltof_loss,
-    )?;
-    networks.push(ltof.valid().export(names::L_TO_F, &mut store)?);
-    held_out.extend(held_out::mlp_error(
-        &prepared,
-        &ltof.valid(),
-        held_out::MlpKind::LToF,
-        config.activation,
-        names::L_TO_F,
-        &prepared.all_steps.1,
-        &plain,
-    )?);
-    held_out.extend(pooled(&primitive_held_out, "primitives"));
-
+    held_out.extend(lib.l_to_f_held_out.clone());
+    let primitive_held_out: Vec<HeldOutError> = lib
+        .primitives
+        .iter()
+        .filter_map(|p| p.held_out.clone())
+        .collect();
+    held_out.extend(HeldOutError::pooled(&primitive_held_out, "primitives"));
     if config.train_learning_based {
-        let prims: Vec<MlpNet> = learning_subset.iter().map(|&k| prims[k].clone()).collect();
         let lu = LstmNet::new(
             d,
             config.upper.hidden,
             config.upper.layers,
-            n * d + prims.len(),
+            n * d + learning_subset.len(),
             &mut init,
             &device,
         );
-        let bank = bptt::PrimitiveBank::new(&prims, config.activation)?;
+        let bank = bptt::PrimitiveBank::from_library(library, &learning_subset)?;
         let lu = ctx.run_upper_lstm(
             &lu,
             names::LEARNING_UPPER,
@@ -569,7 +652,7 @@ pub fn train_demonstrations(
         held_out.extend(held_out::lstm_error(
             &prepared,
             &lu.valid(),
-            n * d + prims.len(),
+            n * d + learning_subset.len(),
             names::LEARNING_UPPER,
             &prepared.windows.1,
         )?);
@@ -598,17 +681,10 @@ pub fn train_demonstrations(
     let episodes_of = |positions: &[usize]| -> Vec<usize> {
         positions.iter().map(|&p| data.demos[p].episode).collect()
     };
-    let mut primitive_tasks: Vec<String> = roles
-        .primitive
-        .iter()
-        .map(|&p| data.demos[p].task.clone())
-        .collect();
-    primitive_tasks.sort();
-    primitive_tasks.dedup();
     let episode_roles = EpisodeRoles {
         target: episodes_of(&roles.target),
-        primitive: episodes_of(&roles.primitive),
-        primitive_tasks,
+        primitive: lib.primitive_episodes.clone(),
+        primitive_tasks: lib.primitive_tasks.clone(),
         playback: Some(playback.episode),
     };
 
@@ -622,10 +698,10 @@ pub fn train_demonstrations(
         horizon: n,
         activation: config.activation,
         normaliser: prepared.norm.clone(),
-        limits_lower: prepared.limits.0.clone(),
-        limits_upper: prepared.limits.1.clone(),
+        limits_lower: union(&prepared.limits.0, &lib.limits_lower, f32::min),
+        limits_upper: union(&prepared.limits.1, &lib.limits_upper, f32::max),
         networks,
-        primitives: prepared.segments.clone(),
+        primitives: lib.segments(),
         learning_primitives: if learning_subset.len() == np {
             Vec::new()
         } else {
@@ -634,7 +710,7 @@ pub fn train_demonstrations(
         target_task: config.target_task.clone(),
         roles: episode_roles.clone(),
         residual: prepared.residual,
-        residual_l_to_f: prepared.residual_l_to_f,
+        residual_l_to_f: lib.residual_l_to_f,
         lower_target: prepared.lower_target,
         upper_window: if prepared.whole_episodes {
             0
@@ -653,6 +729,7 @@ pub fn train_demonstrations(
         },
         upper_run_anchor: (config.rollout_steps > 1).then_some(config.run_anchor_steps),
         demonstrated_speed: demonstrated_speed(data),
+        primitive_library: Some(reference),
         dataset: DatasetInfo {
             hash: data.dataset_hash.clone(),
             episodes: data.demos.iter().map(|e| e.episode).collect(),
@@ -673,6 +750,8 @@ pub fn train_demonstrations(
 
     let mut warnings = Vec::new();
     let plot_path = model_dir.join(LOSS_PLOT_FILE);
+    let library_names: Vec<String> = library_curves.iter().map(|c| c.name.clone()).collect();
+    ctx.curves.extend(library_curves);
     let mut shown: Vec<Curve> = ctx
         .curves
         .iter()
@@ -692,14 +771,8 @@ pub fn train_demonstrations(
     let summaries = ctx
         .curves
         .iter()
-        .map(|c| NetworkSummary {
-            name: c.name.clone(),
-            epochs: c.train.len(),
-            best_epoch: c.best_epoch + 1,
-            best_validation: c.validation.get(c.best_epoch).copied().unwrap_or(f64::NAN),
-            final_train: c.train.last().copied().unwrap_or(f64::NAN),
-            seconds: c.seconds,
-        })
+        .filter(|c| !library_names.contains(&c.name))
+        .map(NetworkSummary::of)
         .collect();
     let report = TrainReport {
         model_dir: model_dir.to_path_buf(),
@@ -727,23 +800,9 @@ pub fn train_demonstrations(
     Ok(report)
 }
 
-/// The sample-weighted mean of `rows` as one row named `name` (`None` if empty).
-fn pooled(rows: &[HeldOutError], name: &str) -> Option<HeldOutError> {
-    let first = rows.first()?;
-    let total: usize = rows.iter().map(|r| r.samples).sum();
-    let mean = |f: &dyn Fn(&HeldOutError) -> &Vec<f64>| -> Vec<f64> {
-        (0..f(first).len())
-            .map(|c| {
-                rows.iter().map(|r| f(r)[c] * r.samples as f64).sum::<f64>() / total.max(1) as f64
-            })
-            .collect()
-    };
-    Some(HeldOutError {
-        network: format!("{name} ({} with held-out data)", rows.len()),
-        samples: total,
-        model: mean(&|r| &r.model),
-        persistence: mean(&|r| &r.persistence),
-    })
+/// Per channel, `f` of the two limits.
+fn union(a: &[f32], b: &[f32], f: fn(f32, f32) -> f32) -> Vec<f32> {
+    a.iter().zip(b).map(|(&x, &y)| f(x, y)).collect()
 }
 
 /// Per joint, the fastest leader speed `|ω|` over every demonstration, rad/s.

@@ -91,7 +91,7 @@ struct Trained {
     /// Model folder.
     dir: PathBuf,
     /// Its open-loop errors on the held-out episodes.
-    held_out: Vec<learn::train::HeldOutError>,
+    held_out: Vec<learn::model::HeldOutError>,
 }
 
 /// What a demo job finished.
@@ -128,6 +128,45 @@ fn model_dir(out: &Path, task: &str, seed: u64, several: bool) -> PathBuf {
     } else {
         dir
     }
+}
+
+/// The primitive library of training seed `seed`.
+fn library_dir(out: &Path, seed: u64, several: bool) -> PathBuf {
+    let dir = out.join("models").join("primitives");
+    if several {
+        dir.join(seed_tag(seed, several))
+    } else {
+        dir
+    }
+}
+
+/// The training configuration of the demo's preset for `task` (`None`: the primitive
+/// library) and `seed`; `--smoke` shrinks every network to a few units and batches.
+fn demo_config(
+    args: &DemoArgs,
+    task: Option<&str>,
+    seed: u64,
+) -> Result<learn::train::TrainConfig> {
+    let mut cfg = train_config(
+        &args.preset,
+        None,
+        task.map(str::to_string),
+        Some(&PRIMITIVE_TASKS.join(",")),
+        "success",
+    )?;
+    cfg.seed = seed;
+    if args.smoke {
+        cfg.max_epochs = 1;
+        cfg.batches_per_epoch = 2;
+        cfg.validation_batches = 1;
+        cfg.upper.layers = 1;
+        cfg.upper.hidden = 8;
+        cfg.lower.layers = 2;
+        cfg.lower.width = 8;
+        cfg.l_to_f.layers = 2;
+        cfg.l_to_f.width = 8;
+    }
+    Ok(cfg)
 }
 
 /// Runs the whole experiment (see the module docs).
@@ -210,34 +249,28 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     } else {
         Progress::Hidden
     };
+    // One primitive library per training seed, shared by both validation tasks' models.
+    let t_library = Instant::now();
+    let mut libraries = Vec::new();
+    for &seed in &seeds {
+        let cfg = demo_config(&args, None, seed)?;
+        let dir = library_dir(&out, seed, several);
+        println!("[2/4] training the primitive library (training seed {seed})");
+        let report =
+            crate::primitives::train_library(cfg, dataset.clone(), dir.clone(), progress).await?;
+        libraries.push((seed, dir, report.seconds));
+    }
+    let library_s = t_library.elapsed().as_secs_f64();
     let mut set: JoinSet<Result<Done>> = JoinSet::new();
     for (t, (task, _)) in TARGET_TASKS.iter().enumerate() {
-        for &seed in &seeds {
-            let mut cfg = train_config(
-                &args.preset,
-                None,
-                Some(task.to_string()),
-                Some(&PRIMITIVE_TASKS.join(",")),
-                "success",
-            )?;
-            cfg.seed = seed;
-            if args.smoke {
-                cfg.max_epochs = 1;
-                cfg.batches_per_epoch = 2;
-                cfg.validation_batches = 1;
-                cfg.upper.layers = 1;
-                cfg.upper.hidden = 8;
-                cfg.lower.layers = 2;
-                cfg.lower.width = 8;
-                cfg.l_to_f.layers = 2;
-                cfg.l_to_f.width = 8;
-            }
+        for (seed, lib, _) in libraries.iter().cloned() {
+            let cfg = demo_config(&args, Some(task), seed)?;
             let dir = model_dir(&out, task, seed, several);
             let (dataset, limit) = (dataset.clone(), limit.clone());
             set.spawn(async move {
                 let _turn = limit.acquire_owned().await?;
                 println!("[2/4] training the models for {task} (training seed {seed})");
-                let report = train(cfg, dataset, dir.clone(), progress).await?;
+                let report = train(cfg, dataset, Some(lib), dir.clone(), progress).await?;
                 Ok(Done::Trained(Trained {
                     task: t,
                     seed,
@@ -269,6 +302,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
                 task: PathBuf::from(format!("tasks/{task}.toml")),
                 variant: Some("execution".into()),
                 model: m.dir.clone(),
+                primitives: None,
                 planner: kind,
                 trials,
                 seed: args.seed.wrapping_mul(1_000_003).wrapping_add(7),
@@ -391,7 +425,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         ),
         Err(e) => tracing::warn!("trajectory plots: {e}"),
     }
-    let held_out: Vec<(String, Vec<learn::train::HeldOutError>)> = models
+    let held_out: Vec<(String, Vec<learn::model::HeldOutError>)> = models
         .into_iter()
         .map(|m| {
             let task = TARGET_TASKS[m.task].0;
@@ -413,6 +447,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         &md_table,
         per_seed.as_deref(),
         &held_out,
+        &library_section(&out, &libraries, library_s, several)?,
         &reports,
         &images,
         &out,
@@ -427,6 +462,53 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         path.display()
     );
     Ok(())
+}
+
+/// The report's section on the primitive libraries: where each is, what it cost, and the
+/// first one's primitives.
+fn library_section(
+    out: &Path,
+    libraries: &[(u64, PathBuf, f64)],
+    library_s: f64,
+    several: bool,
+) -> Result<String> {
+    let mut s = String::from(
+        "## Primitive library
+
+",
+    );
+    let shown = |dir: &Path| dir.strip_prefix(out).unwrap_or(dir).display().to_string();
+    let _ = writeln!(
+        s,
+        "One library per training seed ({library_s:.0} s in all), trained once from the \
+         primitive demonstrations and shared by both validation tasks' models, which train \
+         only their task's networks on it (`hpm train --primitives`). A library per model \
+         (what `hpm train` without `--primitives` does) would cost its time once per model:\n"
+    );
+    for (seed, dir, secs) in libraries {
+        let _ = writeln!(
+            s,
+            "- `{}` (training seed {seed}): {secs:.1} s, shared by {} models",
+            shown(dir),
+            TARGET_TASKS.len()
+        );
+    }
+    if let Some((seed, dir, _)) = libraries.first() {
+        let lib = learn::model::Library::load(dir, &learn::model::Expectation::default())
+            .with_context(|| format!("loading {}", dir.display()))?;
+        let _ = writeln!(
+            s,
+            "\nThe primitives{} (`hpm primitives list {}`):\n\n```text\n{}```\n",
+            if several {
+                format!(" of training seed {seed}")
+            } else {
+                String::new()
+            },
+            shown(dir),
+            crate::primitives::table(&lib).replace(&out.display().to_string(), ".")
+        );
+    }
+    Ok(s)
 }
 
 /// Task names of the episodes a dataset folder already holds (none if it does not exist).
@@ -445,7 +527,8 @@ fn report_markdown(
     rig_text: &str,
     table: &str,
     per_seed: Option<&str>,
-    held_out: &[(String, Vec<learn::train::HeldOutError>)],
+    held_out: &[(String, Vec<learn::model::HeldOutError>)],
+    library: &str,
     reports: &[host::eval::EvalReport],
     images: &[(&str, PathBuf)],
     out: &Path,
@@ -515,6 +598,7 @@ fn report_markdown(
         }
         let _ = writeln!(s);
     }
+    let _ = writeln!(s, "{library}");
     let _ = writeln!(
         s,
         "Paper: 10 real-robot trials per cell. Measured: emulated rig, numbers exactly as \

@@ -24,6 +24,11 @@ pub(crate) struct EvalArgs {
     /// Model folder (`hpm train --out`).
     #[arg(long)]
     model: PathBuf,
+    /// Primitive library to run the model on instead of the one it was trained on (the
+    /// sampling- and playback-based planners run on an edited one; the learning-based
+    /// planner refuses any library but its own).
+    #[arg(long)]
+    primitives: Option<PathBuf>,
     /// Planner (`replay`: no model, the recorded leader replayed).
     #[arg(long, default_value = "sampling", value_parser = host::setup::planner_parser())]
     planner: learn::model::PlannerKind,
@@ -63,6 +68,7 @@ impl EvalArgs {
             task: self.task,
             variant: (self.variant != "none").then_some(self.variant),
             model: self.model,
+            primitives: self.primitives,
             planner: self.planner,
             trials: self.trials,
             seed: self.seed,
@@ -84,6 +90,8 @@ pub(crate) struct EvalJob {
     pub(crate) task: PathBuf,
     pub(crate) variant: Option<String>,
     pub(crate) model: PathBuf,
+    /// Primitive library overriding the model's own (`--primitives`).
+    pub(crate) primitives: Option<PathBuf>,
     pub(crate) planner: learn::model::PlannerKind,
     pub(crate) trials: usize,
     pub(crate) seed: u64,
@@ -114,6 +122,7 @@ pub(crate) async fn eval(
         &learn::model::Expectation {
             robot: Some(robot.name.clone()),
             joints: Some(ArmLayout::of(&robot).joints()),
+            library: job.primitives.clone(),
         },
     )
     .with_context(|| format!("loading model {}", job.model.display()))?;

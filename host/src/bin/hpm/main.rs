@@ -20,6 +20,7 @@ mod eval;
 mod hold;
 mod joint_tools;
 mod ports;
+mod primitives;
 mod record;
 mod run_model;
 mod status;
@@ -211,11 +212,23 @@ enum Cmd {
         #[arg(long)]
         target_task: Option<String>,
         /// Primitive tasks, comma-separated (default: every task but the target).
-        #[arg(long)]
+        #[arg(long, conflicts_with = "primitives")]
         primitive_tasks: Option<String>,
+        /// Primitive library (`hpm primitives train`) to build the model on: only the task's
+        /// networks are trained, and the model records the library's hash. Default: the model
+        /// gets a library of its own, trained first into `<out>/primitives`.
+        #[arg(long)]
+        primitives: Option<PathBuf>,
         /// Train only on episodes with one of these outcomes, comma-separated ("" = all).
         #[arg(long, default_value = "success")]
         outcomes: String,
+    },
+    /// Primitive libraries: the lower-layer primitives and the L-to-F network of a robot,
+    /// trained once and shared by every task model; add or remove primitives without
+    /// retraining the models built on them.
+    Primitives {
+        #[command(subcommand)]
+        cmd: primitives::PrimitivesCmd,
     },
     /// Closed-loop trials of a trained model on the emulated rig (lockstep), with the task's
     /// execution objects; prints the success rate and writes a JSON report.
@@ -374,6 +387,7 @@ fn main() -> Result<()> {
                 config,
                 target_task,
                 primitive_tasks,
+                primitives,
                 outcomes,
             } => {
                 let cfg = train_config(
@@ -383,10 +397,11 @@ fn main() -> Result<()> {
                     primitive_tasks.as_deref(),
                     &outcomes,
                 )?;
-                train(cfg, dataset, out, learn::train::Progress::Bars)
+                train(cfg, dataset, primitives, out, learn::train::Progress::Bars)
                     .await
                     .map(|_| ())
             }
+            Cmd::Primitives { cmd } => primitives::run(cmd).await,
             #[cfg(feature = "rig")]
             Cmd::Eval(args) => {
                 let (job, out) = args.into_job()?;

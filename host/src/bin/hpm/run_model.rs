@@ -35,6 +35,10 @@ pub struct RunArgs {
     /// Model folder (`hpm train --out`).
     #[arg(long)]
     model: PathBuf,
+    /// Primitive library to run the model on instead of the one it was trained on (see
+    /// `hpm eval --primitives`).
+    #[arg(long)]
+    primitives: Option<PathBuf>,
     /// Planner (`replay`: no model, the recorded leader replayed).
     #[arg(long, default_value = "sampling", value_parser = host::setup::planner_parser())]
     planner: PlannerKind,
@@ -115,6 +119,7 @@ async fn drive(
         &Expectation {
             robot: Some(robot.name.clone()),
             joints: Some(layout.joints()),
+            library: args.primitives.clone(),
         },
     ) {
         Ok(m) => m,

@@ -64,25 +64,35 @@ where
         .with_context(|| format!("{what} {}", file.display()))
 }
 
-/// `hpm train`: trains on a blocking thread (burn), with or without progress bars.
+/// `hpm train`: trains on a blocking thread (burn), with or without progress bars; on the
+/// primitive library `library` if given (only the task's networks are trained), else with a
+/// library of its own in `<out>/primitives`.
 pub(crate) async fn train(
     cfg: learn::train::TrainConfig,
     dataset: PathBuf,
+    library: Option<PathBuf>,
     out: PathBuf,
     progress: learn::train::Progress,
 ) -> Result<learn::train::TrainReport> {
     println!(
-        "training preset {:?} on {} (target task {:?}) into {}",
+        "training preset {:?} on {} (target task {:?}{}) into {}",
         cfg.preset,
         dataset.display(),
         cfg.target_task,
+        library
+            .as_ref()
+            .map(|l| format!(", primitives from {}", l.display()))
+            .unwrap_or_default(),
         out.display()
     );
     let (d, o) = (dataset.clone(), out.clone());
-    let report = tokio::task::spawn_blocking(move || learn::train::train(&cfg, &d, &o, progress))
-        .await
-        .context("training thread")?
-        .with_context(|| format!("training on {} into {}", dataset.display(), out.display()))?;
+    let report = tokio::task::spawn_blocking(move || match library {
+        Some(lib) => learn::train::train_on_library(&cfg, &d, &lib, &o, progress),
+        None => learn::train::train(&cfg, &d, &o, progress),
+    })
+    .await
+    .context("training thread")?
+    .with_context(|| format!("training on {} into {}", dataset.display(), out.display()))?;
     println!(
         "model {}: {} primitives, decimation {}, {} networks in {:.1} s{}",
         report.model_dir.display(),
@@ -129,7 +139,7 @@ pub(crate) async fn train(
 
 /// Seconds each network took to train, the primitives summed: `upper 120 s, primitives (50)
 /// 300 s, …`.
-fn time_by_network(networks: &[learn::train::NetworkSummary]) -> String {
+pub(crate) fn time_by_network(networks: &[learn::train::NetworkSummary]) -> String {
     let prims: Vec<&learn::train::NetworkSummary> = networks
         .iter()
         .filter(|n| n.name.starts_with(learn::model::names::PRIMITIVE_PREFIX))

@@ -1,0 +1,410 @@
+//! Training of a primitive library ([`crate::model::Library`]): one lower MLP per primitive
+//! segment of the primitive demonstrations and the L-to-F MLP, and adding the primitives of
+//! new demonstrations to a trained library without touching the rest.
+//!
+//! The L-to-F MLP, the normaliser and the command limits learn from every demonstration
+//! handed in (as in a model trained in one go); the primitives only from the primitive
+//! demonstrations.
+
+use super::{
+    decimation_of, mlp_sizes, prepare_config, progress_bar, Ctx, Curve, NetworkSummary, Progress,
+    TrainConfig, REPORT_FILE,
+};
+use crate::error::LearnError;
+use crate::model::{
+    names, HeldOutError, Library, LibraryManifest, LibraryPrimitive, NetworkEntry, TensorStore,
+};
+use crate::prepare::{prepare, Demonstrations, PrepareConfig, Prepared};
+use crate::roles::{assign, Roles};
+use burn::module::Module;
+use burn::tensor::Device;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use super::held_out;
+use super::nets::{Init, MlpNet};
+
+/// What training a library (or adding to one) produced.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LibraryReport {
+    /// The library folder written.
+    pub dir: PathBuf,
+    /// Its content hash.
+    pub hash: String,
+    /// Primitives in the library now.
+    pub primitives: usize,
+    /// Ids of the primitives this run trained.
+    pub trained_ids: Vec<usize>,
+    /// Per trained network (primitives, and the L-to-F MLP when the library was trained).
+    pub networks: Vec<NetworkSummary>,
+    /// Held-out error of the L-to-F MLP and of the primitives pooled.
+    pub held_out: Vec<HeldOutError>,
+    /// Largest |z-score| of the new demonstrations under the library's normaliser (`add`
+    /// only; beyond about 4 the networks extrapolate far from what they were trained on).
+    pub largest_z: Option<f32>,
+    /// Non-fatal problems.
+    pub warnings: Vec<String>,
+    /// Wall time, s.
+    pub seconds: f64,
+}
+
+/// A trained library with its report and loss curves.
+pub struct TrainedLibrary {
+    /// The library, saved.
+    pub library: Library,
+    /// What was trained.
+    pub report: LibraryReport,
+    /// Loss curves of every network trained.
+    pub curves: Vec<Curve>,
+}
+
+/// |z| beyond which `add` warns that new data lies outside the library's normalisation range.
+const FAR_Z: f32 = 4.0;
+
+/// Trains the library of `config` on `data` (primitives cut from the demonstrations at
+/// positions `primitive`) and writes it to `dir` (`library.json`, `weights.safetensors`,
+/// `training.json`).
+pub fn train_library(
+    config: &TrainConfig,
+    data: &Demonstrations,
+    primitive: &[usize],
+    dir: &Path,
+    progress: Progress,
+) -> Result<TrainedLibrary, LearnError> {
+    let started = Instant::now();
+    let decimation = decimation_of(config, data)?;
+    let roles = Roles {
+        target: Vec::new(),
+        primitive: primitive.to_vec(),
+    };
+    let prepared = prepare(data, &roles, &prepare_config(config, decimation))?;
+    let device = Device::flex().autodiff();
+    let mut ctx = Ctx {
+        cfg: config,
+        data: &prepared,
+        device,
+        bar: progress_bar(progress),
+        curves: Vec::new(),
+    };
+    let mut init = Init::new(config.seed);
+    let mut store = TensorStore::new();
+    let mut networks = Vec::new();
+    let mut primitives = Vec::new();
+    for (k, (p, entry, tensors)) in train_primitives(&mut ctx, &mut init, data, 0)?
+        .into_iter()
+        .enumerate()
+    {
+        debug_assert_eq!(p.id, k);
+        primitives.push(p);
+        networks.push(entry);
+        store.absorb(tensors);
+    }
+    let d = prepared.dim;
+    let ltof = MlpNet::new(
+        &mlp_sizes(2 * d, config.l_to_f, d),
+        &mut init,
+        &ctx.device.clone(),
+    );
+    let ltof = ctx.run(
+        ltof,
+        names::L_TO_F,
+        seed(config, 3),
+        &prepared.all_steps,
+        None,
+        Ctx::ltof_loss,
+    )?;
+    networks.push(ltof.valid().export(names::L_TO_F, &mut store)?);
+    let l_to_f_held_out = held_out::mlp_error(
+        &prepared,
+        &ltof.valid(),
+        held_out::MlpKind::LToF,
+        config.activation,
+        names::L_TO_F,
+        &prepared.all_steps.1,
+        &ctx.device.clone().inner(),
+    )?;
+    ctx.bar.finish_and_clear();
+    let manifest = LibraryManifest {
+        format_version: crate::model::library::LIBRARY_FORMAT_VERSION,
+        robot: data.robot.clone(),
+        joints: data.joint_names.len(),
+        joint_names: data.joint_names.clone(),
+        servo_rate_hz: data.servo_rate_hz,
+        decimation,
+        horizon: prepared.horizon,
+        activation: config.activation,
+        lower_target: prepared.lower_target,
+        residual_l_to_f: prepared.residual_l_to_f,
+        normaliser: prepared.norm.clone(),
+        limits_lower: prepared.limits.0.clone(),
+        limits_upper: prepared.limits.1.clone(),
+        networks,
+        next_id: primitives.len(),
+        primitives,
+        primitive_episodes: primitive.iter().map(|&p| data.demos[p].episode).collect(),
+        primitive_tasks: tasks_of(data, primitive),
+        l_to_f_held_out,
+        training: serde_json::to_value(config).map_err(|e| LearnError::Json {
+            path: dir.join(crate::model::LIBRARY_FILE),
+            source: e,
+        })?,
+    };
+    let mut library = Library::new(manifest, store)?;
+    library.save(dir)?;
+    let trained_ids = (0..library.manifest().primitives.len()).collect();
+    let curves = std::mem::take(&mut ctx.curves);
+    let report = report(&library, trained_ids, &curves, None, started);
+    write_report(dir, &report, &curves)?;
+    Ok(TrainedLibrary {
+        library,
+        report,
+        curves,
+    })
+}
+
+/// Cuts the demonstrations of `task` in `data` into primitives (segmented as the library's
+/// own were), trains them alone with the library's settings and normaliser, and adds them to
+/// the library at `dir`, which is rewritten whole or left as it was.
+pub fn add_primitives(
+    dir: &Path,
+    data: &Demonstrations,
+    task: &str,
+    progress: Progress,
+) -> Result<LibraryReport, LearnError> {
+    let started = Instant::now();
+    let mut library = Library::load(
+        dir,
+        &crate::model::Expectation {
+            robot: Some(data.robot.clone()),
+            joints: Some(data.joint_names.len()),
+            library: None,
+        },
+    )?;
+    let lib = library.manifest().clone();
+    let file = dir.join(crate::model::LIBRARY_FILE);
+    let config: TrainConfig =
+        serde_json::from_value(lib.training.clone()).map_err(|e| LearnError::Json {
+            path: file.clone(),
+            source: e,
+        })?;
+    let decimation = decimation_of(&config, data)?;
+    if decimation != lib.decimation || data.servo_rate_hz != lib.servo_rate_hz {
+        return Err(LearnError::Mismatch {
+            file,
+            field: "servo_rate_hz".into(),
+            expected: format!("{} Hz (the new demonstrations')", data.servo_rate_hz),
+            found: format!("{} Hz", lib.servo_rate_hz),
+        });
+    }
+    let roles = Roles {
+        target: Vec::new(),
+        primitive: assign(data, "", &[task.to_string()])?.primitive,
+    };
+    // Segment lengths from their own stream, so that a second `add` of the same recording
+    // does not repeat the first's cuts.
+    let prepared = prepare(
+        data,
+        &roles,
+        &PrepareConfig {
+            normaliser: Some(lib.normaliser.clone()),
+            seed: config.seed.wrapping_add(lib.next_id as u64),
+            ..prepare_config(&config, decimation)
+        },
+    )?;
+    let largest_z = largest_z(&prepared, &roles.primitive);
+    let mut ctx = Ctx {
+        cfg: &config,
+        data: &prepared,
+        device: Device::flex().autodiff(),
+        bar: progress_bar(progress),
+        curves: Vec::new(),
+    };
+    let mut init = Init::new(config.seed.wrapping_add(lib.next_id as u64));
+    let added = train_primitives(&mut ctx, &mut init, data, lib.next_id)?;
+    ctx.bar.finish_and_clear();
+    let trained_ids = added.iter().map(|(p, _, _)| p.id).collect();
+    library.add(
+        added,
+        roles.primitive.iter().map(|&p| data.demos[p].episode),
+        tasks_of(data, &roles.primitive),
+    )?;
+    library.save(dir)?;
+    let curves = std::mem::take(&mut ctx.curves);
+    let mut report = report(&library, trained_ids, &curves, Some(largest_z), started);
+    if largest_z > FAR_Z {
+        report.warnings.push(format!(
+            "the new demonstrations reach |z| = {largest_z:.1} under the library's normaliser \
+             (fitted on its own data, never refitted): its networks extrapolate there"
+        ));
+    }
+    Ok(report)
+}
+
+/// Trains one lower MLP per segment of `ctx.data`, ids from `first_id`, each its tensors and
+/// entry.
+fn train_primitives(
+    ctx: &mut Ctx<'_>,
+    init: &mut Init,
+    data: &Demonstrations,
+    first_id: usize,
+) -> Result<Vec<(LibraryPrimitive, NetworkEntry, TensorStore)>, LearnError> {
+    let p: &Prepared = ctx.data;
+    let (d, n) = (p.dim, p.horizon);
+    let sizes = mlp_sizes((1 + n) * d, ctx.cfg.lower, d);
+    let device = ctx.device.clone();
+    let plain = device.clone().inner();
+    let mut out = Vec::with_capacity(p.segments.len());
+    for (k, segment) in p.segments.iter().enumerate() {
+        let id = first_id + k;
+        let name = names::primitive(id);
+        let m = MlpNet::new(&sizes, init, &device);
+        let m = ctx.run(
+            m,
+            &name,
+            seed(ctx.cfg, 100 + id as u64),
+            &p.primitive_samples[k],
+            None,
+            Ctx::lower_loss,
+        )?;
+        let mut tensors = TensorStore::new();
+        let entry = m.valid().export(&name, &mut tensors)?;
+        let held_out = held_out::mlp_error(
+            p,
+            &m.valid(),
+            held_out::MlpKind::Lower,
+            ctx.cfg.activation,
+            &name,
+            &p.primitive_samples[k].1,
+            &plain,
+        )?;
+        let task = data
+            .demos
+            .iter()
+            .find(|e| e.episode == segment.episode)
+            .map(|e| e.task.clone())
+            .unwrap_or_default();
+        let primitive = LibraryPrimitive {
+            id,
+            task,
+            dataset_hash: data.dataset_hash.clone(),
+            episode: segment.episode,
+            start: segment.start,
+            end: segment.end,
+            held_out,
+        };
+        out.push((primitive, entry, tensors));
+    }
+    Ok(out)
+}
+
+/// The sorted tasks of the demonstrations at `positions`.
+fn tasks_of(data: &Demonstrations, positions: &[usize]) -> Vec<String> {
+    let mut tasks: Vec<String> = positions
+        .iter()
+        .map(|&p| data.demos[p].task.clone())
+        .collect();
+    tasks.sort();
+    tasks.dedup();
+    tasks
+}
+
+/// The seed of network `k` (as the task models derive theirs).
+fn seed(config: &TrainConfig, k: u64) -> u64 {
+    config.seed.wrapping_mul(1_000_003).wrapping_add(k)
+}
+
+/// Largest |z| over the leader and follower data of the demonstrations at `positions`.
+fn largest_z(p: &Prepared, positions: &[usize]) -> f32 {
+    positions
+        .iter()
+        .flat_map(|&k| p.leader[k].iter().chain(&p.follower[k]))
+        .fold(0.0f32, |m, v| m.max(v.abs()))
+}
+
+fn report(
+    library: &Library,
+    trained_ids: Vec<usize>,
+    curves: &[Curve],
+    largest_z: Option<f32>,
+    started: Instant,
+) -> LibraryReport {
+    let m = library.manifest();
+    let prims: Vec<HeldOutError> = m
+        .primitives
+        .iter()
+        .filter_map(|p| p.held_out.clone())
+        .collect();
+    let mut held_out: Vec<HeldOutError> = m.l_to_f_held_out.iter().cloned().collect();
+    held_out.extend(HeldOutError::pooled(&prims, "primitives"));
+    LibraryReport {
+        dir: library.dir().to_path_buf(),
+        hash: library.hash().to_string(),
+        primitives: m.primitives.len(),
+        trained_ids,
+        networks: curves.iter().map(NetworkSummary::of).collect(),
+        held_out,
+        largest_z,
+        warnings: Vec::new(),
+        seconds: started.elapsed().as_secs_f64(),
+    }
+}
+
+fn write_report(dir: &Path, report: &LibraryReport, curves: &[Curve]) -> Result<(), LearnError> {
+    let path = dir.join(REPORT_FILE);
+    let json =
+        serde_json::to_vec_pretty(&serde_json::json!({ "report": report, "curves": curves }))
+            .map_err(|e| LearnError::Json {
+                path: path.clone(),
+                source: e,
+            })?;
+    crate::model::store::write_atomic(&path, &json)
+}
+
+/// Refuses a training configuration whose settings shared with the library differ from the
+/// library's (a task model runs the library's primitives on its plan, so they must agree):
+/// the error names the library file, the field and both values.
+pub fn check_config(
+    config: &TrainConfig,
+    decimation: usize,
+    library: &Library,
+) -> Result<(), LearnError> {
+    let l = library.manifest();
+    let pairs: [(&str, String, String); 5] = [
+        (
+            "model_period_s",
+            format!("{decimation} servo ticks"),
+            format!("{} servo ticks", l.decimation),
+        ),
+        ("horizon", config.horizon.to_string(), l.horizon.to_string()),
+        (
+            "activation",
+            format!("{:?}", config.activation),
+            format!("{:?}", l.activation),
+        ),
+        (
+            "lower_target",
+            format!("{:?}", config.lower_target),
+            format!("{:?}", l.lower_target),
+        ),
+        (
+            "residual_l_to_f",
+            config.residual_l_to_f.to_string(),
+            l.residual_l_to_f.to_string(),
+        ),
+    ];
+    for (field, ours, theirs) in pairs {
+        if ours != theirs {
+            return Err(LearnError::Mismatch {
+                file: library.dir().join(crate::model::LIBRARY_FILE),
+                field: field.into(),
+                expected: format!(
+                    "{ours} (the training configuration's; a task model takes its library's \
+                     setting: train it with the same preset or set the field)"
+                ),
+                found: theirs,
+            });
+        }
+    }
+    Ok(())
+}
