@@ -82,11 +82,17 @@ fn demo_smoke_runs_the_whole_pipeline_and_trials_reproduce() {
     // Demonstrations: 5 primitives + 2 validation tasks, one each.
     let ds = dataset::Dataset::open(out.join("dataset")).unwrap();
     assert_eq!(ds.episodes().len(), 7, "{:?}", ds.episodes());
+    // One primitive library, shared by both tasks' models.
+    let library = json(&out.join("models").join("primitives").join("library.json"));
+    assert_eq!(library["primitives"].as_array().map(Vec::len), Some(50));
+    let mut hashes = Vec::new();
     for task in TASKS {
         let model = out.join("models").join(task);
         let manifest = json(&model.join("manifest.json"));
         assert_eq!(manifest["target_task"], task);
         assert_eq!(manifest["primitives"].as_array().map(Vec::len), Some(50));
+        assert_eq!(manifest["primitive_library"]["path"], "../primitives");
+        hashes.push(manifest["primitive_library"]["hash"].clone());
         for planner in PLANNERS {
             let report = json(&out.join("eval").join(format!("{task}-{planner}.json")));
             let results = report["results"].as_array().unwrap();
@@ -109,7 +115,12 @@ fn demo_smoke_runs_the_whole_pipeline_and_trials_reproduce() {
             );
         }
     }
+    assert_eq!(hashes[0], hashes[1], "both models on the same library");
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(
+        md.contains("## Primitive library") && md.contains("pick-place-left-to-right"),
+        "{md}"
+    );
     for planner in PLANNERS {
         assert!(
             md.lines()

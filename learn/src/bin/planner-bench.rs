@@ -13,6 +13,10 @@
 //! Run: `taskset -c 1 cargo run --release -p hpm-learn --no-default-features --bin planner-bench`
 //! (`taskset -c 0,1` for the `+h` rows to get their second core)
 //! (`HPM_ISA=portable|avx2|avx512` forces a kernel; `--updates N` sets the sample count).
+//!
+//! `--primitive-sweep 30,50,60,80,100` prints only the sampling-based update per primitive
+//! count (what a library edited by `hpm primitives add|remove` costs per update), in f32 and
+//! in the integer kernels, beside the first count's as the ratio's baseline.
 
 use learn::bench::{median_p99, peak_fma_per_second, peak_int_mac_per_second, read_bandwidth};
 use learn::kernels::{Isa, Mlp, Precision};
@@ -111,13 +115,85 @@ impl Peaks {
     }
 }
 
+/// Median and p99 of the sampling-based update at paper sizes with `p` primitives, s.
+fn sampling_update(p: usize, precision: Precision, updates: usize) -> (f64, f64) {
+    let s = Sizes {
+        primitives: p,
+        ..Sizes::paper()
+    };
+    let d = s.dim();
+    let c = SamplingConfig {
+        primitive_precision: precision,
+        l_to_f_precision: precision,
+        ..SamplingConfig::default()
+    };
+    let mut planner = RandomWeights::new(42)
+        .sampling(&s, OutputLimits::unbounded(d), c)
+        .expect("valid sizes");
+    let mut out = vec![0.0f32; d];
+    let mut times = Vec::with_capacity(updates);
+    for k in 0..updates + 20 {
+        let f: Vec<f32> = (0..d).map(|ch| ((k + ch) as f32 * 0.01).sin()).collect();
+        let t = Instant::now();
+        planner.update(&f, &mut out).expect("valid input");
+        if k >= 20 {
+            times.push(t.elapsed().as_secs_f64());
+        }
+    }
+    median_p99(&mut times)
+}
+
+/// `--primitive-sweep`: the sampling-based update per primitive count.
+fn primitive_sweep(counts: &[usize], updates: usize) {
+    println!("CPU: {}", learn::bench::cpu_model());
+    println!("kernel ISA: {:?}", Isa::from_env_or_detect());
+    println!(
+        "sampling-based update at paper sizes per primitive count ({} samples per primitive), \
+         {updates} updates each; ratio to {} primitives",
+        SamplingConfig::default().samples_per_primitive,
+        counts.first().copied().unwrap_or(0)
+    );
+    println!(
+        "{:>10} {:<5} {:>9} {:>9} {:>6}",
+        "primitives", "prec", "median", "p99", "ratio"
+    );
+    for precision in [Precision::F32, Precision::Int8Int16] {
+        let mut base = None;
+        for &p in counts {
+            let (med, p99) = sampling_update(p, precision, updates);
+            let b = *base.get_or_insert(med);
+            println!(
+                "{p:>10} {:<5} {:>7.3}ms {:>7.3}ms {:>6.2}",
+                short(precision),
+                med * 1e3,
+                p99 * 1e3,
+                med / b
+            );
+        }
+    }
+}
+
 fn main() {
     let mut updates = 300usize;
+    let mut sweep: Option<Vec<usize>> = None;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         if a == "--updates" {
             updates = args.next().and_then(|v| v.parse().ok()).unwrap_or(updates);
+        } else if a == "--primitive-sweep" {
+            let counts = args.next().unwrap_or_default();
+            sweep = Some(
+                counts
+                    .split(',')
+                    .filter_map(|c| c.trim().parse().ok())
+                    .filter(|&c| c > 0)
+                    .collect(),
+            );
         }
+    }
+    if let Some(counts) = sweep {
+        primitive_sweep(&counts, updates);
+        return;
     }
     let s = Sizes::paper();
     let d = s.dim();

@@ -73,6 +73,9 @@ pub struct LibraryManifest {
     pub residual_l_to_f: bool,
     /// The normalisation of every network built on the library (leader statistics).
     pub normaliser: Normaliser,
+    /// Largest |z-score| of the library's own training data under that normaliser: new
+    /// data beyond it is outside what the networks were trained on.
+    pub largest_z: f32,
     /// Lower command limit per channel of the library's data, physical units.
     pub limits_lower: Vec<f32>,
     /// Upper command limit per channel, physical units.

@@ -41,7 +41,7 @@ pub struct LibraryReport {
     /// Held-out error of the L-to-F MLP and of the primitives pooled.
     pub held_out: Vec<HeldOutError>,
     /// Largest |z-score| of the new demonstrations under the library's normaliser (`add`
-    /// only; beyond about 4 the networks extrapolate far from what they were trained on).
+    /// only; beyond the library's own largest the networks extrapolate).
     pub largest_z: Option<f32>,
     /// Non-fatal problems.
     pub warnings: Vec<String>,
@@ -59,8 +59,8 @@ pub struct TrainedLibrary {
     pub curves: Vec<Curve>,
 }
 
-/// |z| beyond which `add` warns that new data lies outside the library's normalisation range.
-const FAR_Z: f32 = 4.0;
+/// `add` warns when new data reaches this many times the library's own largest |z|.
+const FAR_Z: f32 = 1.25;
 
 /// Trains the library of `config` on `data` (primitives cut from the demonstrations at
 /// positions `primitive`) and writes it to `dir` (`library.json`, `weights.safetensors`,
@@ -137,6 +137,7 @@ pub fn train_library(
         lower_target: prepared.lower_target,
         residual_l_to_f: prepared.residual_l_to_f,
         normaliser: prepared.norm.clone(),
+        largest_z: largest_z(&prepared, &(0..data.demos.len()).collect::<Vec<_>>()),
         limits_lower: prepared.limits.0.clone(),
         limits_upper: prepared.limits.1.clone(),
         networks,
@@ -232,10 +233,12 @@ pub fn add_primitives(
     library.save(dir)?;
     let curves = std::mem::take(&mut ctx.curves);
     let mut report = report(&library, trained_ids, &curves, Some(largest_z), started);
-    if largest_z > FAR_Z {
+    if largest_z > FAR_Z * lib.largest_z {
         report.warnings.push(format!(
-            "the new demonstrations reach |z| = {largest_z:.1} under the library's normaliser \
-             (fitted on its own data, never refitted): its networks extrapolate there"
+            "the new demonstrations reach |z| = {largest_z:.1} under the library's normaliser, \
+             beyond the {:.1} of its own data (it is never refitted): its networks \
+             extrapolate there",
+            lib.largest_z
         ));
     }
     Ok(report)
