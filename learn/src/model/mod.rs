@@ -165,6 +165,28 @@ pub struct LibraryInUse {
     /// The hash the model was trained with: another one means the library was edited (or
     /// another library given) since.
     pub trained_hash: String,
+    /// Its primitive count.
+    pub primitives: usize,
+}
+
+impl std::fmt::Display for LibraryInUse {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "primitive library {} ({} primitives, {})",
+            self.dir.display(),
+            self.primitives,
+            self.hash
+        )?;
+        if !self.is_as_trained() {
+            write!(
+                f,
+                "; edited since the model was trained on {}",
+                self.trained_hash
+            )?;
+        }
+        Ok(())
+    }
 }
 
 impl LibraryInUse {
@@ -253,6 +275,7 @@ impl Model {
                     dir: lib_dir,
                     hash: lib.hash().to_string(),
                     trained_hash: r.hash.clone(),
+                    primitives: lib.manifest().primitives.len(),
                 })
             }
         };

@@ -126,6 +126,9 @@ pub(crate) async fn eval(
         },
     )
     .with_context(|| format!("loading model {}", job.model.display()))?;
+    if let Some(lib) = model.library() {
+        tracing::info!("{lib}");
+    }
     let config = host::eval::EvalConfig {
         robot,
         task,

@@ -128,6 +128,9 @@ async fn drive(
             return Err(e).with_context(|| format!("loading model {}", args.model.display()));
         }
     };
+    if let Some(lib) = model.library() {
+        tracing::info!("{lib}");
+    }
     if let Err(e) = links.wait_ready(Duration::from_secs(5)).await {
         links.shutdown().await;
         return Err(e).context("connecting to the boards");
