@@ -34,7 +34,7 @@ use eval::eval;
 use record::record_live;
 use status::{bench, status};
 use teleop::teleop;
-use train::{train, train_config};
+use train::train;
 
 /// HPM: bilateral teleoperation, demonstration learning and hierarchical proportion models.
 #[derive(Parser)]
@@ -201,12 +201,8 @@ enum Cmd {
         /// Model folder to write.
         #[arg(long)]
         out: PathBuf,
-        /// Sizes and hyperparameters: `quick` (small, minutes) or `paper` (the paper's sizes).
-        #[arg(long, default_value = "quick", value_parser = host::setup::preset_parser())]
-        preset: String,
-        /// TOML file overriding any field of the preset (see `learn::train::TrainConfig`).
-        #[arg(long)]
-        config: Option<PathBuf>,
+        #[command(flatten)]
+        training: train::TrainingArgs,
         /// Target task (task name as recorded): its episodes train the upper layers and the
         /// baseline; default: every episode serves every role.
         #[arg(long)]
@@ -219,9 +215,6 @@ enum Cmd {
         /// gets a library of its own, trained first into `<out>/primitives`.
         #[arg(long)]
         primitives: Option<PathBuf>,
-        /// Train only on episodes with one of these outcomes, comma-separated ("" = all).
-        #[arg(long, default_value = "success")]
-        outcomes: String,
     },
     /// Primitive libraries: the lower-layer primitives and the L-to-F network of a robot,
     /// trained once and shared by every task model; add or remove primitives without
@@ -383,20 +376,12 @@ fn main() -> Result<()> {
             Cmd::Train {
                 dataset,
                 out,
-                preset,
-                config,
+                training,
                 target_task,
                 primitive_tasks,
                 primitives,
-                outcomes,
             } => {
-                let cfg = train_config(
-                    &preset,
-                    config.as_deref(),
-                    target_task,
-                    primitive_tasks.as_deref(),
-                    &outcomes,
-                )?;
+                let cfg = training.config(target_task, primitive_tasks.as_deref())?;
                 train(cfg, dataset, primitives, out, learn::train::Progress::Bars)
                     .await
                     .map(|_| ())

@@ -1,7 +1,7 @@
 //! `hpm primitives`: train a primitive library once, list it, add the primitives of new
 //! demonstrations, remove primitives — without retraining the task models built on it.
 
-use crate::train::{time_by_network, train_config};
+use crate::train::time_by_network;
 use anyhow::{Context, Result};
 use clap::Subcommand;
 use learn::model::{Expectation, Library};
@@ -13,7 +13,8 @@ use std::path::{Path, PathBuf};
 pub(crate) enum PrimitivesCmd {
     /// Train a library: one lower MLP per primitive segment of the primitive tasks'
     /// demonstrations and the L-to-F network (which learns from every episode of the
-    /// dataset, as does the normaliser).
+    /// dataset, as does the normaliser). Task models built on it take its horizon, model
+    /// period and lower-layer settings: train them with the same preset.
     Train {
         /// Dataset folder (LeRobotDataset v3, as `hpm record` writes it).
         #[arg(long, default_value = "datasets/demos")]
@@ -24,16 +25,8 @@ pub(crate) enum PrimitivesCmd {
         /// Library folder to write.
         #[arg(long)]
         out: PathBuf,
-        /// Sizes and hyperparameters: `quick` or `paper` (task models built on the library
-        /// must use the same horizon, model period and lower-layer settings).
-        #[arg(long, default_value = "quick", value_parser = host::setup::preset_parser())]
-        preset: String,
-        /// TOML file overriding any field of the preset (see `learn::train::TrainConfig`).
-        #[arg(long)]
-        config: Option<PathBuf>,
-        /// Train only on episodes with one of these outcomes, comma-separated ("" = all).
-        #[arg(long, default_value = "success")]
-        outcomes: String,
+        #[command(flatten)]
+        training: crate::train::TrainingArgs,
     },
     /// Print a library's primitives: id, task, episode, ticks, held-out error.
     List {
@@ -72,17 +65,9 @@ pub(crate) async fn run(cmd: PrimitivesCmd) -> Result<()> {
             dataset,
             tasks,
             out,
-            preset,
-            config,
-            outcomes,
+            training,
         } => {
-            let cfg = train_config(
-                &preset,
-                config.as_deref(),
-                None,
-                tasks.as_deref(),
-                &outcomes,
-            )?;
+            let cfg = training.config(None, tasks.as_deref())?;
             let report = train_library(cfg, dataset, out, Progress::Bars).await?;
             print_report(&report);
             Ok(())

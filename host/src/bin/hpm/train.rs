@@ -5,6 +5,37 @@ use anyhow::{bail, Context, Result};
 use std::path::{Path, PathBuf};
 use tracing::warn;
 
+/// The flags every training command shares.
+#[derive(clap::Args, Debug)]
+pub(crate) struct TrainingArgs {
+    /// Sizes and hyperparameters: `quick` (small, minutes) or `paper` (the paper's sizes).
+    #[arg(long, default_value = "quick", value_parser = host::setup::preset_parser())]
+    preset: String,
+    /// TOML file overriding any field of the preset (see `learn::train::TrainConfig`).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Train only on episodes with one of these outcomes, comma-separated ("" = all).
+    #[arg(long, default_value = "success")]
+    outcomes: String,
+}
+
+impl TrainingArgs {
+    /// The configuration these flags and `target_task` / `primitive_tasks` ask for.
+    pub(crate) fn config(
+        &self,
+        target_task: Option<String>,
+        primitive_tasks: Option<&str>,
+    ) -> Result<learn::train::TrainConfig> {
+        train_config(
+            &self.preset,
+            self.config.as_deref(),
+            target_task,
+            primitive_tasks,
+            &self.outcomes,
+        )
+    }
+}
+
 /// A training configuration: the preset, then the TOML file's fields, then the flags.
 pub(crate) fn train_config(
     preset: &str,
