@@ -137,6 +137,13 @@ fn one_library_serves_two_task_models_and_edits_need_no_retraining() {
         "{text}"
     );
 
+    // The model refers to its library by a relative path: moved together, they still load.
+    let moved = root.with_extension("moved");
+    let _ = std::fs::remove_dir_all(&moved);
+    std::fs::rename(&root, &moved).expect("move");
+    Model::load(&moved.join("task-y"), &Expectation::default()).expect("loads after a move");
+    std::fs::rename(&moved, &root).expect("move back");
+
     // Remove two of the original primitives: ids stay, the models run on the rest.
     let mut removed = added.clone();
     removed.remove(&[0, 4]).expect("remove");

@@ -855,6 +855,18 @@ mod tests {
     use rand_core::SeedableRng;
 
     #[test]
+    fn library_paths_are_relative_to_the_model_folder() {
+        let p = |a: &str, b: &str| relative_path(Path::new(a), Path::new(b));
+        assert_eq!(p("/d/models/task", "/d/models/primitives"), "../primitives");
+        assert_eq!(
+            p("/d/models/task", "/d/models/task/primitives"),
+            "primitives"
+        );
+        assert_eq!(p("/d/models/task/seed-2", "/d/libs/p"), "../../../libs/p");
+        assert_eq!(p("out/task", "out/primitives"), "../primitives");
+    }
+
+    #[test]
     fn input_noise_moves_each_sample_as_a_whole() {
         // Two samples of three 2-value states each: one draw per sample, on all three states.
         let clean: Vec<f32> = (0..12).map(|k| k as f32).collect();
