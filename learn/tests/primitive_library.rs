@@ -280,6 +280,23 @@ fn bad_libraries_are_refused_naming_file_and_field() {
         .collect();
     assert!(leftovers.is_empty(), "{leftovers:?}");
 
+    // Saving a library over a folder that is not one (a model, a dataset) is refused and
+    // leaves it as it was.
+    let before = std::fs::read(model_dir.join("manifest.json")).unwrap();
+    let err = lib
+        .clone()
+        .save(&model_dir)
+        .expect_err("a model folder is not a library")
+        .to_string();
+    assert!(
+        err.contains("`folder`") && err.contains("left as it was"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read(model_dir.join("manifest.json")).unwrap(),
+        before
+    );
+
     // `--primitives` for a model that stores its own primitives (from before libraries).
     let self_contained = root.join("self-contained");
     let model = Model::load(&model_dir, &Expectation::default()).expect("loads");

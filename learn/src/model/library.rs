@@ -291,27 +291,35 @@ impl Library {
             Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
             _ => PathBuf::from("."),
         };
+        let existed = dir.exists();
+        if existed {
+            refuse_foreign(dir)?;
+        }
         std::fs::create_dir_all(&parent).map_err(|e| LearnError::io(&parent, e))?;
         let fresh = parent.join(format!(".{name}.writing-{}", std::process::id()));
         let old = parent.join(format!(".{name}.replaced-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&fresh);
-        std::fs::create_dir_all(&fresh).map_err(|e| LearnError::io(&fresh, e))?;
-        write_atomic(&fresh.join(WEIGHTS_FILE), &weights)?;
-        write_atomic(&fresh.join(LIBRARY_FILE), &json)?;
-        let existed = dir.exists();
-        if existed {
-            // Files beside the library's own two (its training report, notes) move along.
-            if let Ok(entries) = std::fs::read_dir(dir) {
+        let written = (|| {
+            std::fs::create_dir_all(&fresh).map_err(|e| LearnError::io(&fresh, e))?;
+            write_atomic(&fresh.join(WEIGHTS_FILE), &weights)?;
+            write_atomic(&fresh.join(LIBRARY_FILE), &json)?;
+            if existed {
+                // Files beside the library's own two (its training report, notes) move along.
+                let entries = std::fs::read_dir(dir).map_err(|e| LearnError::io(dir, e))?;
                 for e in entries.flatten() {
                     let n = e.file_name();
-                    let keep = n != LIBRARY_FILE && n != WEIGHTS_FILE;
-                    if keep && e.file_type().is_ok_and(|t| t.is_file()) {
+                    if n != LIBRARY_FILE && n != WEIGHTS_FILE {
                         std::fs::copy(e.path(), fresh.join(&n))
                             .map_err(|err| LearnError::io(e.path(), err))?;
                     }
                 }
+                std::fs::rename(dir, &old).map_err(|e| LearnError::io(dir, e))?;
             }
-            std::fs::rename(dir, &old).map_err(|e| LearnError::io(dir, e))?;
+            Ok(())
+        })();
+        if let Err(e) = written {
+            let _ = std::fs::remove_dir_all(&fresh);
+            return Err(e);
         }
         if let Err(e) = std::fs::rename(&fresh, dir) {
             if existed {
@@ -418,6 +426,40 @@ impl Library {
         *self = next;
         Ok(())
     }
+}
+
+/// Refuses to replace `dir` unless it is a library folder (it has a `library.json`) holding
+/// files only, or an empty folder: saving a library over a dataset or a model by mistake must
+/// not delete it.
+fn refuse_foreign(dir: &Path) -> Result<(), LearnError> {
+    let refuse = |found: String| LearnError::Mismatch {
+        file: dir.to_path_buf(),
+        field: "folder".into(),
+        expected: format!(
+            "a primitive library folder (with {LIBRARY_FILE}) or a new or empty one, to replace"
+        ),
+        found,
+    };
+    let entries: Vec<std::fs::DirEntry> = std::fs::read_dir(dir)
+        .map_err(|e| LearnError::io(dir, e))?
+        .flatten()
+        .collect();
+    if let Some(sub) = entries
+        .iter()
+        .find(|e| e.file_type().is_ok_and(|t| t.is_dir()))
+    {
+        return Err(refuse(format!(
+            "a folder holding the folder {} (left as it was)",
+            sub.file_name().to_string_lossy()
+        )));
+    }
+    if !entries.is_empty() && !entries.iter().any(|e| e.file_name() == LIBRARY_FILE) {
+        return Err(refuse(format!(
+            "a folder of {} files without {LIBRARY_FILE} (left as it was)",
+            entries.len()
+        )));
+    }
+    Ok(())
 }
 
 /// `1, 2, 5–9, 12`: ascending ids with runs collapsed.
