@@ -188,23 +188,12 @@ impl Library {
             expected,
             found,
         };
-        for (field, len) in [
-            ("normaliser.mean", m.normaliser.mean.len()),
-            ("normaliser.std", m.normaliser.std.len()),
-            ("limits_lower", m.limits_lower.len()),
-            ("limits_upper", m.limits_upper.len()),
-        ] {
-            if len != d {
-                return Err(bad(field.into(), d.to_string(), len.to_string()));
-            }
-        }
-        if m.joint_names.len() != m.joints {
-            return Err(bad(
-                "joint_names".into(),
-                format!("{} names", m.joints),
-                m.joint_names.len().to_string(),
-            ));
-        }
+        super::check_channels(
+            mpath,
+            (m.joints, &m.joint_names),
+            &m.normaliser,
+            (&m.limits_lower, &m.limits_upper),
+        )?;
         if m.decimation == 0 || m.horizon == 0 {
             return Err(bad(
                 "decimation, horizon".into(),

@@ -317,19 +317,12 @@ impl Model {
             expected: expected.to_string(),
             found: found.to_string(),
         };
-        for (field, len) in [
-            ("normaliser.mean", m.normaliser.mean.len()),
-            ("normaliser.std", m.normaliser.std.len()),
-            ("limits_lower", m.limits_lower.len()),
-            ("limits_upper", m.limits_upper.len()),
-        ] {
-            if len != d {
-                return Err(bad(field, d, len));
-            }
-        }
-        if m.joint_names.len() != m.joints {
-            return Err(bad("joint_names", m.joints, m.joint_names.len()));
-        }
+        check_channels(
+            mpath,
+            (m.joints, &m.joint_names),
+            &m.normaliser,
+            (&m.limits_lower, &m.limits_upper),
+        )?;
         if m.decimation == 0 {
             return Err(bad("decimation", 1, 0));
         }
@@ -601,6 +594,37 @@ impl Model {
             }
         })
     }
+}
+
+/// Refuses a manifest (`file`: a model's or a library's) whose normaliser or command limits do
+/// not have 3·J channels for its `(J, joint names)`, or whose joint names are not J.
+pub(crate) fn check_channels(
+    file: &Path,
+    (joints, joint_names): (usize, &[String]),
+    normaliser: &crate::normalise::Normaliser,
+    (lower, upper): (&[f32], &[f32]),
+) -> Result<(), LearnError> {
+    let bad = |field: &str, expected: usize, found: usize| LearnError::Mismatch {
+        file: file.to_path_buf(),
+        field: field.into(),
+        expected: expected.to_string(),
+        found: found.to_string(),
+    };
+    let d = 3 * joints;
+    for (field, len) in [
+        ("normaliser.mean", normaliser.mean.len()),
+        ("normaliser.std", normaliser.std.len()),
+        ("limits_lower", lower.len()),
+        ("limits_upper", upper.len()),
+    ] {
+        if len != d {
+            return Err(bad(field, d, len));
+        }
+    }
+    if joint_names.len() != joints {
+        return Err(bad("joint_names", joints, joint_names.len()));
+    }
+    Ok(())
 }
 
 /// Builds an inference MLP from the tensors `{name}.{k}.weight/bias` of `store`.

@@ -130,16 +130,6 @@ fn model_dir(out: &Path, task: &str, seed: u64, several: bool) -> PathBuf {
     }
 }
 
-/// The primitive library of training seed `seed`.
-fn library_dir(out: &Path, seed: u64, several: bool) -> PathBuf {
-    let dir = out.join("models").join("primitives");
-    if several {
-        dir.join(seed_tag(seed, several))
-    } else {
-        dir
-    }
-}
-
 /// The training configuration of the demo's preset for `task` (`None`: the primitive
 /// library) and `seed`; `--smoke` shrinks every network to a few units and batches.
 fn demo_config(
@@ -168,6 +158,9 @@ fn demo_config(
     }
     Ok(cfg)
 }
+
+/// Folder name, under `models/`, of the primitive libraries.
+const LIBRARY_DIR: &str = "primitives";
 
 /// Runs the whole experiment (see the module docs).
 pub async fn run(args: DemoArgs) -> Result<()> {
@@ -254,7 +247,8 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     let mut libraries = Vec::new();
     for &seed in &seeds {
         let cfg = demo_config(&args, None, seed)?;
-        let dir = library_dir(&out, seed, several);
+        // Beside the task models, as if a task: `models/primitives[/seed-N]`.
+        let dir = model_dir(&out, LIBRARY_DIR, seed, several);
         println!("[2/4] training the primitive library (training seed {seed})");
         let report =
             crate::primitives::train_library(cfg, dataset.clone(), dir.clone(), progress).await?;
