@@ -31,6 +31,7 @@ use crate::bilateral::{Side, SideState};
 use crate::config::{validate, BoardLimits, BOARD_LEVEL};
 use crate::current_loop::{CurrentCommand, CurrentFeedback, PowerStage};
 use crate::faults::{measurement_fault, motion_fault, output_fault, tracking_fault, BusLimits};
+use crate::homing::{self, HomingProgress, HomingSearch};
 use crate::link::TxQueue;
 use crate::modes::{self, ArmRefusal};
 use crate::reference::{CommandError, StreamedReference};
@@ -42,10 +43,11 @@ use crate::watchdog::Watchdog;
 use protocol::{
     ArmMode, BoardConfig, BoardSettings, CalibrationFailure, CalibrationReport, CalibrationRequest,
     CalibrationResult, CalibrationStatus, CalibrationStep, ConfigField, ConfigRejection,
-    ConfigureResult, Decoder, Diagnostics, Fault, FaultCode, Frame, HelloAck, JointConfig,
-    JointState, LimitFlags, LoopTiming, Mode, MotorConfig, Pong, ReferenceMode, RejectReason,
-    SettingsField, SettingsLoad, SettingsOutcome, SettingsRejection, SettingsReport, Telemetry,
-    TimeoutAction, ToBoard, ToHost, MAX_JOINTS, PROTOCOL_VERSION, SCHEMA_HASH,
+    ConfigureResult, Decoder, Diagnostics, Fault, FaultCode, Frame, HelloAck, HomingFailure,
+    HomingReport, HomingRequest, HomingStatus, JointConfig, JointState, LimitFlags, LoopTiming,
+    Mode, MotorConfig, Pong, ReferenceMode, RejectReason, SettingsField, SettingsLoad,
+    SettingsOutcome, SettingsRejection, SettingsReport, Telemetry, TimeoutAction, ToBoard, ToHost,
+    MAX_JOINTS, PROTOCOL_VERSION, SCHEMA_HASH,
 };
 
 /// A frame with this board id in its header is for every board.
@@ -165,6 +167,13 @@ pub struct Controller {
     calibration: CalibrationSession,
     calibration_step: [Option<CalibrationStep>; MAX_JOINTS],
     calibration_done: [Option<CalibrationResult>; MAX_JOINTS],
+    /// An accepted Home, started at the next servo tick (with fresh angles).
+    pending_home: Option<HomingRequest>,
+    /// The running homing search and its joint (Mode::Homing while `Some`).
+    homing: Option<(u8, HomingSearch)>,
+    /// Whole motor turns homing added to each joint's count; kept across Configure until
+    /// the next boot.
+    turn_corrections: [i32; MAX_JOINTS],
 }
 
 impl Controller {
@@ -246,6 +255,9 @@ impl Controller {
             calibration: CalibrationSession::Idle,
             calibration_step: [None; MAX_JOINTS],
             calibration_done: [None; MAX_JOINTS],
+            pending_home: None,
+            homing: None,
+            turn_corrections: [0; MAX_JOINTS],
         }
     }
 
@@ -321,6 +333,7 @@ impl Controller {
             ToBoard::AbortCalibration => self.abort_calibration(),
             ToBoard::GetSettings => self.send_settings(SettingsOutcome::Read),
             ToBoard::SetSettings(new) => self.set_settings(new),
+            ToBoard::Home(request) => self.request_homing(request),
         }
     }
 
@@ -338,6 +351,7 @@ impl Controller {
             || self.pending_arm.is_some()
             || self.calibration != CalibrationSession::Idle
             || self.pending_store.is_some()
+            || self.pending_home.is_some()
     }
 
     fn set_settings(&mut self, new: BoardSettings) {
@@ -384,6 +398,94 @@ impl Controller {
         }
     }
 
+    #[inline(never)]
+    fn homing_report(&mut self, joint: u8, status: HomingStatus) {
+        self.send(&ToHost::Homing(HomingReport { joint, status }));
+    }
+
+    /// Checks a Home request; an accepted one starts at the next servo tick.
+    #[inline(never)]
+    fn request_homing(&mut self, request: HomingRequest) {
+        let joint = usize::from(request.joint);
+        let valid = joint < self.joint_count
+            && self.joints[joint]
+                .is_some_and(|servo| homing::request_is_valid(&request.search, servo.config()));
+        let failure = if self.busy() {
+            Some(HomingFailure::NotStopped)
+        } else if !self.configured {
+            Some(HomingFailure::NotConfigured)
+        } else if !valid {
+            Some(HomingFailure::BadRequest)
+        } else {
+            None
+        };
+        match failure {
+            Some(f) => self.homing_report(BOARD_LEVEL, HomingStatus::Failed(f)),
+            None => self.pending_home = Some(request),
+        }
+    }
+
+    /// Starts the accepted `request` with the angles just measured: every joint holds where
+    /// it is, and the requested one searches.
+    fn start_homing(&mut self, request: &HomingRequest) {
+        let i = usize::from(request.joint);
+        let Some(servo) = self.joints[i].filter(|s| s.position_valid()) else {
+            let fault = Fault {
+                code: FaultCode::EncoderLoss,
+                joint: request.joint,
+            };
+            let status = HomingStatus::Failed(HomingFailure::Fault(fault));
+            return self.homing_report(request.joint, status);
+        };
+        for servo in self.joints.iter_mut().flatten() {
+            servo.start_hold();
+        }
+        let position = servo.state().position;
+        let search = HomingSearch::new(
+            &request.search,
+            servo.config(),
+            position,
+            self.settings.servo_hz,
+        );
+        self.homing = Some((request.joint, search));
+        self.mode = Mode::Homing;
+        self.homing_report(request.joint, HomingStatus::Searching);
+    }
+
+    /// One tick of the running search. Once it has finished, its joint's turns are
+    /// corrected (or it reports why not) and the board Stops.
+    fn homing_tick(&mut self, dt: f32) {
+        let Some((joint, search)) = self.homing.as_mut() else {
+            return;
+        };
+        let Some(servo) = self.joints[usize::from(*joint)].as_mut() else {
+            return;
+        };
+        let HomingProgress::Finished(result) = search.step(&servo.state(), servo.units(), dt)
+        else {
+            return;
+        };
+        let joint = *joint;
+        let status = match result {
+            Ok(found) => {
+                servo.correct_turns(found.turn_correction);
+                self.turn_corrections[usize::from(joint)] = servo.turn_correction();
+                HomingStatus::Done(found)
+            }
+            Err(failure) => HomingStatus::Failed(failure),
+        };
+        self.homing = None;
+        self.mode = Mode::Stopped;
+        self.homing_report(joint, status);
+    }
+
+    /// Ends the running search, if any, with `status` (Stop, or a fault).
+    fn end_homing(&mut self, status: HomingStatus) {
+        if let Some((joint, _)) = self.homing.take() {
+            self.homing_report(joint, status);
+        }
+    }
+
     fn abort_calibration(&mut self) {
         match self.calibration {
             CalibrationSession::Idle | CalibrationSession::Aborting => {}
@@ -424,8 +526,13 @@ impl Controller {
             },
         };
         self.joints = [None; MAX_JOINTS];
-        for (slot, joint) in self.joints.iter_mut().zip(config.joints.iter()) {
-            *slot = Some(JointServo::new(joint));
+        for ((slot, joint), turns) in self
+            .joints
+            .iter_mut()
+            .zip(config.joints.iter())
+            .zip(self.turn_corrections)
+        {
+            *slot = Some(JointServo::new(joint).with_turn_correction(turns));
         }
         self.watchdog = Watchdog::new(config.watchdog_timeout_ms, config.servo_hz);
         self.streams =
@@ -437,6 +544,8 @@ impl Controller {
 
     fn stop(&mut self) {
         self.abort_calibration();
+        self.pending_home = None;
+        self.end_homing(HomingStatus::Aborted);
         self.mode = Mode::Stopped;
         self.fault = Fault::NONE;
         self.pending_arm = None;
@@ -448,6 +557,7 @@ impl Controller {
             self.mode = Mode::Fault;
             self.fault = Fault { code, joint };
             self.pending_arm = None;
+            self.end_homing(HomingStatus::Failed(HomingFailure::Fault(self.fault)));
         }
     }
 
@@ -480,7 +590,14 @@ impl Controller {
         if let Some(request) = self.pending_arm.take() {
             self.apply_arm(request);
         }
-        if modes::is_energised(self.mode) && self.mode != Mode::Timeout && self.watchdog.tick() {
+        if let Some(request) = self.pending_home.take() {
+            self.start_homing(&request);
+        }
+        // A homing search needs no commands (it ends by itself, or by Stop).
+        if modes::is_energised(self.mode)
+            && !matches!(self.mode, Mode::Timeout | Mode::Homing)
+            && self.watchdog.tick()
+        {
             self.mode = modes::on_watchdog_expired(self.mode);
         }
 
@@ -495,9 +612,10 @@ impl Controller {
                 };
                 let cfg = servo.config();
                 let fb = feedback_of(i);
+                let homing = self.mode == Mode::Homing;
                 let fault = measurement_fault(fb, &cfg.limits, &self.settings.bus).or_else(|| {
                     let s = servo.state();
-                    motion_fault(s.position, s.velocity, &cfg.limits)
+                    motion_fault(s.position, s.velocity, &cfg.limits, !homing)
                 });
                 if let Some(code) = fault {
                     self.latch_fault(code, i as u8);
@@ -507,6 +625,10 @@ impl Controller {
         } else {
             // Overruns while stopped are counted but do not latch later.
             self.timer.take_new_overrun();
+        }
+
+        if self.mode == Mode::Homing {
+            self.homing_tick(dt);
         }
 
         // 4. Torque references. Every joint's command starts Off and only a joint whose law
@@ -583,6 +705,8 @@ impl Controller {
         let hello = self.handshake == Handshake::Matched;
         let decided = if self.calibration != CalibrationSession::Idle {
             Err(ArmRefusal::Calibrating)
+        } else if self.mode == Mode::Homing {
+            Err(ArmRefusal::Homing)
         } else if self.settings_refused && !modes::is_latched(self.mode) {
             Err(ArmRefusal::SettingsRefused)
         } else {
@@ -615,6 +739,14 @@ impl Controller {
         let side = match self.mode {
             Mode::Stopped | Mode::Fault => return (Law::Off, false),
             Mode::PositionHold => return (Law::Hold, false),
+            Mode::Homing => {
+                // The search's law was set by this tick's `homing_tick`; the others hold.
+                let law = match self.homing {
+                    Some((joint, search)) if usize::from(joint) == i => search.law(),
+                    _ => Law::Hold,
+                };
+                return (law, false);
+            }
             Mode::Timeout => {
                 let t = self.settings.timeout_action;
                 let law = Law::Damping {

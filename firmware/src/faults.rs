@@ -58,11 +58,17 @@ pub fn measurement_fault(
     None
 }
 
-/// Faults in a joint's angle `position` (rad) and velocity estimate `velocity` (rad/s).
-pub fn motion_fault(position: f32, velocity: f32, limits: &JointLimits) -> Option<FaultCode> {
+/// Faults in a joint's angle `position` (rad) and velocity estimate `velocity` (rad/s);
+/// the joint limits only if `position_known` (not while homing finds the angle).
+pub fn motion_fault(
+    position: f32,
+    velocity: f32,
+    limits: &JointLimits,
+    position_known: bool,
+) -> Option<FaultCode> {
     if !position.is_finite() || !velocity.is_finite() {
         Some(FaultCode::NonFinite)
-    } else if position < limits.position_min || position > limits.position_max {
+    } else if position_known && (position < limits.position_min || position > limits.position_max) {
         Some(FaultCode::JointLimit)
     } else if velocity.abs() > limits.velocity_max {
         Some(FaultCode::OverSpeed)
@@ -158,10 +164,24 @@ mod tests {
     #[test]
     fn motion_and_tracking_faults() {
         let l = limits();
-        assert_eq!(motion_fault(0.0, 0.0, &l), None);
-        assert_eq!(motion_fault(1.1, 0.0, &l), Some(FaultCode::JointLimit));
-        assert_eq!(motion_fault(0.0, -6.0, &l), Some(FaultCode::OverSpeed));
-        assert_eq!(motion_fault(f32::NAN, 0.0, &l), Some(FaultCode::NonFinite));
+        assert_eq!(motion_fault(0.0, 0.0, &l, true), None);
+        assert_eq!(
+            motion_fault(1.1, 0.0, &l, true),
+            Some(FaultCode::JointLimit)
+        );
+        assert_eq!(motion_fault(1.1, 0.0, &l, false), None);
+        assert_eq!(
+            motion_fault(0.0, -6.0, &l, true),
+            Some(FaultCode::OverSpeed)
+        );
+        assert_eq!(
+            motion_fault(0.0, -6.0, &l, false),
+            Some(FaultCode::OverSpeed)
+        );
+        assert_eq!(
+            motion_fault(f32::NAN, 0.0, &l, true),
+            Some(FaultCode::NonFinite)
+        );
         assert_eq!(tracking_fault(0.6, &l), Some(FaultCode::TrackingError));
         assert_eq!(output_fault(f32::NAN, 0.0), Some(FaultCode::NonFinite));
     }

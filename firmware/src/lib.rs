@@ -10,7 +10,8 @@
 //!   [`observer`] (DOB, RFOB), [`bilateral`] (4-channel law), [`servo`] (per-joint law by
 //!   mode), [`reference`] (held / interpolated commands), [`modes`], [`watchdog`],
 //!   [`faults`], [`config`] (Configure validation), [`link`], [`telemetry`], [`timing`],
-//!   [`joint_units`] (motor ↔ joint conversions), [`float`] (no_std float helpers);
+//!   [`joint_units`] (motor ↔ joint conversions), [`float`] (no_std float helpers),
+//!   [`homing`] (the joint angle behind the gear by a hard-stop search);
 //! - [`joint_stage`]: one joint's current loop with its servo-period feedback, what every
 //!   board runs between two servo ticks;
 //! - [`board`]: glue that owns both for simulations and single-loop boards.
@@ -30,6 +31,7 @@ pub mod config;
 pub mod controller;
 pub mod faults;
 pub mod float;
+pub mod homing;
 pub mod joint_units;
 pub mod link;
 pub mod modes;

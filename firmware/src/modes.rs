@@ -28,6 +28,8 @@ pub enum ArmRefusal {
     Calibrating,
     /// The stored settings were refused at boot; set valid settings first.
     SettingsRefused,
+    /// A homing search is running (Stop aborts it).
+    Homing,
 }
 
 /// The operating mode an [`ArmMode`] selects.

@@ -45,6 +45,17 @@ pub enum Law {
         /// The partner's (streamed) state.
         other: SideState,
     },
+    /// Homing search ([`crate::homing`]): follow `target` (rad) moving at `velocity`
+    /// (rad/s) with the PD gains, the torque clipped to `torque_limit` (N·m), without the
+    /// disturbance observer.
+    Homing {
+        /// The search reference, rad.
+        target: f32,
+        /// Its speed, rad/s (the velocity feed-forward).
+        velocity: f32,
+        /// Largest torque, N·m (at most `torque_max`).
+        torque_limit: f32,
+    },
     /// Timeout: zero-velocity damping `damping` (N·m/(rad/s)) plus the held compensation,
     /// capped at `cap` N·m.
     Damping {
@@ -88,6 +99,8 @@ pub struct JointServo {
     drove: bool,
     hold_target: f32,
     position_valid: bool,
+    /// Whole motor turns added to the current loop's count (found by homing), turns.
+    turn_correction: i32,
 }
 
 impl JointServo {
@@ -105,7 +118,30 @@ impl JointServo {
             drove: false,
             hold_target: 0.0,
             position_valid: false,
+            turn_correction: 0,
         }
+    }
+
+    /// The same servo reading its motor's turn count with `turns` whole turns added (what
+    /// homing found earlier; see [`JointServo::correct_turns`]).
+    pub fn with_turn_correction(mut self, turns: i32) -> Self {
+        self.turn_correction = turns;
+        self
+    }
+
+    /// Whole motor turns added to the current loop's count.
+    pub fn turn_correction(&self) -> i32 {
+        self.turn_correction
+    }
+
+    /// Adds `turns` whole motor turns to the count from the next [`JointServo::measure`] on.
+    /// The angle jumps by `turns · 2π / gear_ratio`, so the velocity filter and the
+    /// observers restart.
+    pub fn correct_turns(&mut self, turns: i32) {
+        self.turn_correction = self.turn_correction.wrapping_add(turns);
+        self.velocity.reset();
+        self.dob.reset();
+        self.residual = 0.0;
     }
 
     /// The configuration this servo runs with.
@@ -130,7 +166,8 @@ impl JointServo {
         };
         let g = &self.config.gains;
         let d = &self.config.dynamics;
-        let theta = self.units.joint_angle(rotor.turns, rotor.angle);
+        let turns = rotor.turns.wrapping_add(self.turn_correction);
+        let theta = self.units.joint_angle(turns, rotor.angle);
         if !theta.is_finite() {
             self.position_valid = false;
             self.velocity.reset();
@@ -239,6 +276,15 @@ impl JointServo {
             Law::Bilateral { side, other } => {
                 out.tracking_error = Some(other.position - own.position);
                 bilateral_torque(side, gains, jn, &own, &other) + disturbance
+            }
+            Law::Homing {
+                target,
+                velocity,
+                torque_limit,
+            } => {
+                let pd = gains.kp * (target - own.position) + gains.kd * (velocity - own.velocity);
+                let limit = torque_limit.min(self.config.limits.torque_max);
+                clip(jn * pd + compensation, limit).0
             }
             Law::Damping { damping, cap } => {
                 let cap = if cap < self.config.limits.torque_max {

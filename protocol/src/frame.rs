@@ -51,11 +51,12 @@ pub enum EncodeError {
 /// Encodes `msg` from `board_id` with sequence number `seq` into `out` as a complete frame
 /// (COBS bytes and the trailing `0x00`); returns the number of bytes written.
 ///
-/// A frame of up to [`SHORT_RAW_MAX`] raw bytes (every streamed message: Command,
-/// Telemetry, Diagnostics) is built in place in `out`: postcard writes the body behind the
-/// header, the CRC runs once over the contiguous raw bytes and COBS replaces each zero in
-/// place (see [`encode_short`]). A longer frame (a Configure) is streamed through the COBS
-/// encoder instead, so the stack cost stays a few dozen bytes. Both give the same bytes.
+/// The frame is built in place in `out`: postcard writes the body behind the header at
+/// `out[1..]`, the CRC runs once over the contiguous raw bytes, and COBS replaces each zero
+/// in place. Below [`SHORT_RAW_MAX`] raw bytes (every streamed message: Command, Telemetry,
+/// Diagnostics) COBS adds exactly one code byte, in `out[0]`; a longer frame (a Configure)
+/// first moves its raw bytes right by the code bytes its 254-byte runs add. One serializer
+/// for every frame length keeps one copy of the message code in a board's flash.
 /// Fails with [`EncodeError::TooLarge`] if the frame would exceed `out` or [`MAX_FRAME`];
 /// `out` holds garbage then.
 pub fn encode<M: Serialize + ?Sized>(
@@ -66,36 +67,10 @@ pub fn encode<M: Serialize + ?Sized>(
 ) -> Result<usize, EncodeError> {
     let limit = out.len().min(MAX_FRAME);
     let out = &mut out[..limit];
-    if let Some(n) = encode_short(board_id, seq, msg, out) {
-        return Ok(n);
-    }
-    // The short path refused: the raw frame is longer than SHORT_RAW_MAX or than `out`
-    // allows. Only the first can still fit.
-    if limit <= SHORT_RAW_MAX + 2 {
-        return Err(EncodeError::TooLarge);
-    }
-    encode_streamed(board_id, seq, msg, out)
-}
-
-/// Largest raw frame (header, body, CRC) [`encode`] builds in place, bytes. Below 254 raw
-/// bytes no COBS run can reach 254, so COBS adds exactly one code byte in front and the
-/// raw bytes keep their offsets (shifted by one).
-pub const SHORT_RAW_MAX: usize = 253;
-
-/// The in-place path of [`encode`]: `None` if the raw frame is longer than
-/// [`SHORT_RAW_MAX`] or than `out` leaves room for (`out.len()` − 2 bytes).
-///
-/// Layout while building: `out[0]` is the first COBS code byte, `out[1..=raw]` the raw
-/// frame, `out[raw + 1]` the delimiter.
-fn encode_short<M: Serialize + ?Sized>(
-    board_id: u8,
-    seq: u32,
-    msg: &M,
-    out: &mut [u8],
-) -> Option<usize> {
-    let cap = out.len().min(SHORT_RAW_MAX + 2);
-    // Body bytes available: the code byte, header, CRC and delimiter take the rest.
-    let body_cap = cap.checked_sub(1 + HEADER_LEN + CRC_LEN + 1)?;
+    // Body bytes available: the first code byte, header, CRC and delimiter take the rest.
+    let body_cap = limit
+        .checked_sub(1 + HEADER_LEN + CRC_LEN + 1)
+        .ok_or(EncodeError::TooLarge)?;
     let (head, rest) = out.split_at_mut(1 + HEADER_LEN);
     let seq = seq.to_le_bytes();
     head[1..].copy_from_slice(&[PROTOCOL_VERSION, board_id, seq[0], seq[1], seq[2], seq[3]]);
@@ -103,14 +78,78 @@ fn encode_short<M: Serialize + ?Sized>(
         buf: &mut rest[..body_cap],
         len: 0,
     };
-    let body_len = postcard::serialize_with_flavor(msg, body).ok()?;
+    let body_len = postcard::serialize_with_flavor(msg, body).map_err(|_| EncodeError::TooLarge)?;
     let covered_end = 1 + HEADER_LEN + body_len;
     let crc = crc32::checksum(&out[1..covered_end]);
     let raw_end = covered_end + CRC_LEN;
     out[covered_end..raw_end].copy_from_slice(&crc.to_le_bytes());
-    cobs_in_place(&mut out[..raw_end]);
-    out[raw_end] = 0;
-    Some(raw_end + 1)
+    let end = if raw_end - 1 <= SHORT_RAW_MAX {
+        cobs_in_place(&mut out[..raw_end]);
+        raw_end
+    } else {
+        cobs_long_in_place(out, raw_end)?
+    };
+    out[end] = 0;
+    Ok(end + 1)
+}
+
+/// Largest raw frame (header, body, CRC) whose COBS encoding is the raw bytes behind one code
+/// byte, bytes. Below 254 raw bytes no COBS run can reach 254, so COBS adds exactly one code
+/// byte in front and the raw bytes keep their offsets (shifted by one).
+pub const SHORT_RAW_MAX: usize = 253;
+
+/// COBS-encodes in place the raw bytes `out[1..raw_end]` (any number of them) the way the
+/// `cobs` crate does; returns the encoding's end (where the delimiter goes), or
+/// [`EncodeError::TooLarge`] if the encoding and the delimiter do not fit in `out`.
+///
+/// Every 254 bytes without a zero end a block of their own (code 0xFF) and the next block
+/// needs a code byte of its own (unless the frame ends there): so first count those blocks,
+/// move the raw bytes right by as many bytes, then encode forward from `out[0]`, which
+/// never writes past the byte it reads.
+#[cold]
+#[inline(never)]
+fn cobs_long_in_place(out: &mut [u8], raw_end: usize) -> Result<usize, EncodeError> {
+    let raw_len = raw_end - 1;
+    let mut run = 0;
+    let mut extra = 0;
+    for (k, &b) in out[1..raw_end].iter().enumerate() {
+        run = if b == 0 { 0 } else { run + 1 };
+        if run == 254 {
+            run = 0;
+            // A new code byte only if more bytes follow.
+            extra += usize::from(k + 1 < raw_len);
+        }
+    }
+    let end = 1 + raw_len + extra;
+    if end >= out.len() {
+        return Err(EncodeError::TooLarge);
+    }
+    out.copy_within(1..raw_end, 1 + extra);
+    let mut code_at = 0;
+    let mut code = 1u8;
+    let mut dest = 1;
+    for read in 1 + extra..end {
+        let b = out[read];
+        if b == 0 {
+            out[code_at] = code;
+            code_at = dest;
+            dest += 1;
+            code = 1;
+        } else {
+            out[dest] = b;
+            dest += 1;
+            code += 1;
+            if code == 0xFF && read + 1 < end {
+                out[code_at] = code;
+                code_at = dest;
+                dest += 1;
+                code = 1;
+            }
+        }
+    }
+    out[code_at] = code;
+    debug_assert_eq!(dest, end);
+    Ok(end)
 }
 
 /// COBS-encodes in place the raw bytes `buf[1..]` (fewer than 254 of them), `buf[0]` being
@@ -197,39 +236,6 @@ fn copy_n<const N: usize>(dst: &mut [u8], src: &[u8]) {
     dst[..N].copy_from_slice(&src[..N]);
 }
 
-/// The streaming path of [`encode`], for frames of any length up to `out.len()`: header,
-/// body and CRC go straight through the COBS encoder into `out`.
-fn encode_streamed<M: Serialize + ?Sized>(
-    board_id: u8,
-    seq: u32,
-    msg: &M,
-    out: &mut [u8],
-) -> Result<usize, EncodeError> {
-    // Keep the last byte for the delimiter.
-    let Some(cobs_len) = out.len().checked_sub(1) else {
-        return Err(EncodeError::TooLarge);
-    };
-    let mut writer = FrameWriter {
-        cobs: cobs::CobsEncoder::new(&mut out[..cobs_len]),
-        crc: crc32::INIT,
-    };
-    let seq = seq.to_le_bytes();
-    let header = [PROTOCOL_VERSION, board_id, seq[0], seq[1], seq[2], seq[3]];
-    writer.write(&header)?;
-    let FrameWriter { mut cobs, crc } =
-        postcard::serialize_with_flavor(msg, writer).map_err(|_| EncodeError::TooLarge)?;
-    cobs.push(&crc32::finalize(crc).to_le_bytes())
-        .map_err(|_| EncodeError::TooLarge)?;
-    let n = cobs.finalize();
-    // When the raw frame ends in a zero, the encoder's last code byte is written only by
-    // `finalize`, which silently skips it (and still counts it) if it falls past the slice.
-    if n > cobs_len {
-        return Err(EncodeError::TooLarge);
-    }
-    out[n] = 0;
-    Ok(n + 1)
-}
-
 /// Encodes frames for one board id and numbers them: the sequence number starts at the
 /// value given and goes up by one (wrapping) for every frame that was encoded.
 #[derive(Debug, Clone)]
@@ -295,43 +301,6 @@ pub const fn max_raw_for(frame: usize) -> usize {
         raw += 1;
     }
     raw
-}
-
-/// postcard output flavor that feeds every byte to the CRC and the COBS encoder.
-struct FrameWriter<'a> {
-    cobs: cobs::CobsEncoder<'a>,
-    /// The CRC register so far.
-    crc: u32,
-}
-
-impl FrameWriter<'_> {
-    /// Covers `bytes` by the CRC and COBS-encodes them.
-    fn write(&mut self, bytes: &[u8]) -> Result<(), EncodeError> {
-        // An empty push after a full 254-byte run would make the COBS encoder emit a
-        // needless trailing code byte.
-        if bytes.is_empty() {
-            return Ok(());
-        }
-        self.crc = crc32::update(self.crc, bytes);
-        self.cobs.push(bytes).map_err(|_| EncodeError::TooLarge)
-    }
-}
-
-impl postcard::ser_flavors::Flavor for FrameWriter<'_> {
-    type Output = Self;
-
-    fn try_extend(&mut self, data: &[u8]) -> postcard::Result<()> {
-        self.write(data)
-            .map_err(|_| postcard::Error::SerializeBufferFull)
-    }
-
-    fn try_push(&mut self, data: u8) -> postcard::Result<()> {
-        self.try_extend(&[data])
-    }
-
-    fn finalize(self) -> postcard::Result<Self> {
-        Ok(self)
-    }
 }
 
 #[cfg(test)]

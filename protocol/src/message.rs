@@ -48,6 +48,11 @@ pub enum ToBoard {
     /// id, baud and encoder settings take effect at the next boot, a calibration at the next
     /// Configure.
     SetSettings(BoardSettings),
+    /// Finds the angle behind the gear of one joint by a hard-stop search (only while
+    /// Stopped, after an accepted Configure): see [`HomingRequest`]. The board reports
+    /// Mode::Homing while it runs and answers with [`ToHost::Homing`] reports, one when the
+    /// search starts and one with its result, then Stops. [`ToBoard::Stop`] aborts it.
+    Home(HomingRequest),
 }
 
 /// Board → host.
@@ -69,6 +74,9 @@ pub enum ToHost {
     /// Progress or result of a calibration ([`ToBoard::Calibrate`]). (Kind 6 like the
     /// bodiless [`ToBoard::AbortCalibration`]; a report has ≥ 2 bytes.)
     Calibration(CalibrationReport),
+    /// Progress or result of a homing search ([`ToBoard::Home`]). (Kind 7 like
+    /// [`ToBoard::Calibrate`], whose body is 4 bytes; no homing report is.)
+    Homing(HomingReport),
 }
 
 /// Handshake request. A board whose version or schema hash differs refuses to arm.
@@ -132,6 +140,8 @@ pub enum Mode {
     Timeout,
     /// Power stage off after a fault, latched until Stop; see [`Telemetry::fault`].
     Fault,
+    /// A homing search ([`ToBoard::Home`]) is running; the board Stops when it ends.
+    Homing,
 }
 
 impl From<ArmMode> for Mode {
@@ -622,6 +632,94 @@ pub enum CalibrationFailure {
     /// This board cannot run the calibration (an emulated board without a current loop, or
     /// a board whose firmware does not implement it).
     Unsupported,
+}
+
+/// A homing search for one joint of the board (the others hold where they are meanwhile).
+///
+/// A motor-side incremental encoder counts motor turns from power-up, so after power-up a
+/// joint's angle is right only up to whole motor turns (2π / gear ratio at the joint). The
+/// search drives the joint at `velocity` towards `direction` with at most `torque` until it
+/// stalls against its hard stop, whose angle `stop_position` is known; the whole motor turns
+/// that bring the stalled reading closest to `stop_position` are added to the joint's turn
+/// count from then on (until the next power-up; they survive Configure). The angle within a
+/// turn comes from the encoder (its index), so the result is as exact as the encoder,
+/// provided the stop is repeatable to within a quarter of a motor turn. A host homes a
+/// board's joints one after the other.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Schema)]
+pub struct HomingRequest {
+    /// Joint index on the board.
+    pub joint: u8,
+    /// How it finds its stop.
+    pub search: HomingJoint,
+}
+
+/// How one joint finds its hard stop.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Schema)]
+pub struct HomingJoint {
+    /// Which way the joint moves to its stop: +1 (increasing angle) or −1.
+    pub direction: i8,
+    /// Search speed at the joint, rad/s (> 0).
+    pub velocity: f32,
+    /// Largest joint torque the search applies, N·m (> 0, at most `torque_max`); the joint
+    /// has stalled when it pushes with this torque and does not move.
+    pub torque: f32,
+    /// The joint angle at the hard stop, rad (what the joint reads there once its turns are
+    /// counted right; measured once per robot, see docs/flashing.md).
+    pub stop_position: f32,
+    /// Longest travel of the search, rad (> 0); no stall within it fails with `NoStop`.
+    pub travel_max: f32,
+}
+
+/// One homing report: which joint and how far its search got.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Schema)]
+pub struct HomingReport {
+    /// Joint index on the board (255: the whole board, e.g. for a refused request).
+    pub joint: u8,
+    /// Where the search is.
+    pub status: HomingStatus,
+}
+
+/// Where one joint's homing search is.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Schema)]
+pub enum HomingStatus {
+    /// The joint is moving towards its stop.
+    Searching,
+    /// The stop was found and the joint's turn count corrected.
+    Done(HomingResult),
+    /// The search failed; the joint's turn count is unchanged.
+    Failed(HomingFailure),
+    /// Stop ended the search; the joint's turn count is unchanged.
+    Aborted,
+}
+
+/// What a finished homing search found.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Schema)]
+pub struct HomingResult {
+    /// Whole motor turns added to the joint's turn count (0: it was already right).
+    pub turn_correction: i32,
+    /// The corrected reading at the stall minus `stop_position`, rad: how far the stop was
+    /// from where it was expected (compliance, or a `stop_position` to measure again).
+    pub stop_error: f32,
+}
+
+/// Why a homing search failed.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Schema)]
+pub enum HomingFailure {
+    /// Home arrived while energised or calibrating.
+    NotStopped,
+    /// No Configure accepted yet.
+    NotConfigured,
+    /// A joint the board does not have, a direction other than ±1, a velocity, torque or
+    /// travel that is not finite and positive (or a torque above `torque_max`), or a
+    /// non-finite `stop_position`.
+    BadRequest,
+    /// The joint travelled `travel_max` without stalling.
+    NoStop,
+    /// The stall was about half a motor turn from any reading of `stop_position` (the
+    /// distance in motor turns, 0.25 to 0.5): which turn it is cannot be told.
+    Ambiguous(f32),
+    /// A fault stopped the search (the board latched it).
+    Fault(Fault),
 }
 
 /// The board id every board accepts in a frame header besides its own: a host that does not

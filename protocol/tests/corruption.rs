@@ -187,7 +187,7 @@ fn random_burst_errors_are_rejected() {
     random_bursts(&mut tally, &to_board_samples(), &mut rng, 2000);
     random_bursts(&mut tally, &to_host_samples(), &mut rng, 2000);
     tally.report("random bursts of 2..=64 bits (seeded)");
-    assert_eq!(tally.tried, 17 * 2000);
+    assert_eq!(tally.tried, 19 * 2000);
     assert_eq!(tally.rejected, tally.tried);
 }
 

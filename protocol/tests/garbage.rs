@@ -82,9 +82,9 @@ fn version_mismatch_is_counted_as_version() {
 #[test]
 fn unknown_kinds_are_counted_as_unknown_kind() {
     let mut dec = Decoder::<ToBoard>::new();
-    // Kind 10 (one past SetSettings), 200 (a two-byte varint) and u32::MAX (five bytes).
-    let kinds: [&[u8]; 3] = [&[10], &[0xC8, 0x01], &[0xFF, 0xFF, 0xFF, 0xFF, 0x0F]];
-    for (kind, value) in kinds.iter().zip([10u32, 200, u32::MAX]) {
+    // Kind 11 (one past Home), 200 (a two-byte varint) and u32::MAX (five bytes).
+    let kinds: [&[u8]; 3] = [&[11], &[0xC8, 0x01], &[0xFF, 0xFF, 0xFF, 0xFF, 0x0F]];
+    for (kind, value) in kinds.iter().zip([11u32, 200, u32::MAX]) {
         let wire = cobs_frame(&raw_frame(PROTOCOL_VERSION, 1, 1, kind));
         assert_eq!(
             decode_all(&mut dec, &wire),
@@ -92,10 +92,10 @@ fn unknown_kinds_are_counted_as_unknown_kind() {
         );
     }
     let mut up = Decoder::<ToHost>::new();
-    let wire = cobs_frame(&raw_frame(PROTOCOL_VERSION, 1, 1, &[7]));
+    let wire = cobs_frame(&raw_frame(PROTOCOL_VERSION, 1, 1, &[8]));
     assert_eq!(
         decode_all(&mut up, &wire),
-        vec![Err(DecodeError::UnknownKind(7))]
+        vec![Err(DecodeError::UnknownKind(8))]
     );
     assert_eq!(
         dec.counters(),

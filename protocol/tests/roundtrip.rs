@@ -149,10 +149,10 @@ fn encode_refuses_short_buffers_without_panicking() {
 
 #[test]
 fn kinds_match_the_message_enums() {
-    assert_eq!(<ToBoard as MessageSet>::KINDS, 10);
-    assert_eq!(<ToHost as MessageSet>::KINDS, 7);
-    assert_eq!(to_board_samples().len(), 10);
-    assert_eq!(to_host_samples().len(), 7);
+    assert_eq!(<ToBoard as MessageSet>::KINDS, 11);
+    assert_eq!(<ToHost as MessageSet>::KINDS, 8);
+    assert_eq!(to_board_samples().len(), 11);
+    assert_eq!(to_host_samples().len(), 8);
 }
 
 /// A message of `len` raw bytes 0xAA (postcard writes a tuple of u8 as the bytes).
@@ -166,6 +166,39 @@ impl serde::Serialize for Blob {
             t.serialize_element(&0xAAu8)?;
         }
         t.end()
+    }
+}
+
+/// Raw bytes as postcard writes a tuple of u8: the body verbatim.
+struct Bytes(Vec<u8>);
+
+impl serde::Serialize for Bytes {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeTuple;
+        let mut t = s.serialize_tuple(self.0.len())?;
+        for b in &self.0 {
+            t.serialize_element(b)?;
+        }
+        t.end()
+    }
+}
+
+proptest! {
+    /// Any body, short or long, zero-heavy or zero-free: the frame is exactly the `cobs`
+    /// crate's encoding of the raw frame (the in-place encoder's long path moves the raw
+    /// bytes and encodes forward over them).
+    #[test]
+    fn encode_matches_the_reference_for_any_body(
+        body in proptest::collection::vec(
+            prop_oneof![Just(0u8), 1u8..=255, 1u8..=255, 1u8..=255], 0..1000),
+        seq: u32,
+    ) {
+        let reference = cobs_frame(&raw_frame(PROTOCOL_VERSION, 7, seq, &body));
+        let mut out = vec![0x55u8; MAX_FRAME];
+        match encode(7, seq, &Bytes(body.clone()), &mut out) {
+            Ok(n) => prop_assert_eq!(&out[..n], &reference[..]),
+            Err(EncodeError::TooLarge) => prop_assert!(reference.len() > MAX_FRAME),
+        }
     }
 }
 

@@ -144,7 +144,43 @@ pub fn to_board() -> impl Strategy<Value = ToBoard> {
         Just(ToBoard::AbortCalibration),
         Just(ToBoard::GetSettings),
         board_settings().prop_map(ToBoard::SetSettings),
+        (any::<u8>(), homing_joint())
+            .prop_map(|(joint, search)| ToBoard::Home(HomingRequest { joint, search })),
     ]
+}
+
+pub fn homing_joint() -> impl Strategy<Value = HomingJoint> {
+    (any::<i8>(), any::<[u32; 4]>()).prop_map(|(direction, bits)| HomingJoint {
+        direction,
+        velocity: f32::from_bits(bits[0]),
+        torque: f32::from_bits(bits[1]),
+        stop_position: f32::from_bits(bits[2]),
+        travel_max: f32::from_bits(bits[3]),
+    })
+}
+
+pub fn homing_report() -> impl Strategy<Value = HomingReport> {
+    let failure = prop_oneof![
+        Just(HomingFailure::NotStopped),
+        Just(HomingFailure::NotConfigured),
+        Just(HomingFailure::BadRequest),
+        Just(HomingFailure::NoStop),
+        any_f32().prop_map(HomingFailure::Ambiguous),
+        (unit_variant::<FaultCode>(), any::<u8>())
+            .prop_map(|(code, joint)| HomingFailure::Fault(Fault { code, joint })),
+    ];
+    let status = prop_oneof![
+        Just(HomingStatus::Searching),
+        (any::<i32>(), any_f32()).prop_map(|(turn_correction, stop_error)| {
+            HomingStatus::Done(HomingResult {
+                turn_correction,
+                stop_error,
+            })
+        }),
+        failure.prop_map(HomingStatus::Failed),
+        Just(HomingStatus::Aborted),
+    ];
+    (any::<u8>(), status).prop_map(|(joint, status)| HomingReport { joint, status })
 }
 
 pub fn calibration_result() -> impl Strategy<Value = CalibrationResult> {
@@ -357,6 +393,7 @@ pub fn to_host() -> impl Strategy<Value = ToHost> {
         (any::<u32>(), any::<u32>()).prop_map(|(nonce, tick)| ToHost::Pong(Pong { nonce, tick })),
         settings_report().prop_map(ToHost::Settings),
         calibration_report().prop_map(ToHost::Calibration),
+        homing_report().prop_map(ToHost::Homing),
     ]
 }
 
@@ -528,6 +565,16 @@ pub fn to_board_samples() -> Vec<ToBoard> {
         ToBoard::AbortCalibration,
         ToBoard::GetSettings,
         ToBoard::SetSettings(settings_sample(1)),
+        ToBoard::Home(HomingRequest {
+            joint: 1,
+            search: HomingJoint {
+                direction: -1,
+                velocity: 0.2,
+                torque: 1.5,
+                stop_position: -2.9,
+                travel_max: 6.0,
+            },
+        }),
     ]
 }
 
@@ -605,6 +652,13 @@ pub fn to_host_samples() -> Vec<ToHost> {
         ToHost::Calibration(CalibrationReport {
             joint: 0,
             status: CalibrationStatus::Done(calibration_sample()),
+        }),
+        ToHost::Homing(HomingReport {
+            joint: 1,
+            status: HomingStatus::Done(HomingResult {
+                turn_correction: -37,
+                stop_error: 0.004,
+            }),
         }),
     ]
 }

@@ -118,6 +118,7 @@ fn mode_name(m: Mode) -> &'static str {
         Mode::BilateralLeader => "BilateralLeader",
         Mode::Timeout => "Timeout",
         Mode::Fault => "Fault",
+        Mode::Homing => "Homing",
     }
 }
 
