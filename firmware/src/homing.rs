@@ -156,7 +156,10 @@ impl HomingSearch {
         let whole = libm::roundf(turns);
         let remainder = (turns - whole).abs();
         if remainder > AMBIGUITY_TURNS {
-            return Err(HomingFailure::Ambiguous(remainder));
+            return Err(HomingFailure::Ambiguous {
+                turns: remainder,
+                reading: position,
+            });
         }
         let corrected = position + units.direction * TAU * whole / units.gear_ratio;
         Ok(HomingResult {
@@ -324,7 +327,10 @@ mod tests {
         let turn = TAU / c.motor.gear_ratio;
         let search = HomingSearch::new(&request(), &c, 0.0, 1000);
         match search.result(-1.5 + 0.45 * turn, &units) {
-            Err(HomingFailure::Ambiguous(r)) => assert!((r - 0.45).abs() < 1e-3),
+            Err(HomingFailure::Ambiguous { turns, reading }) => {
+                assert!((turns - 0.45).abs() < 1e-3);
+                assert!((reading - (-1.5 + 0.45 * turn)).abs() < 1e-6);
+            }
             other => panic!("{other:?}"),
         }
     }

@@ -1,9 +1,11 @@
-//! Calibration and board settings on the host side: the tables `hpm calibrate` and
-//! `hpm config get` print, and the edits `hpm config set` applies to a board's settings.
+//! Calibration, homing and board settings on the host side: the lines and tables
+//! `hpm calibrate`, `hpm home` and `hpm config get` print, and the edits `hpm config set`
+//! applies to a board's settings.
 
 use protocol::{
     BoardSettings, CalibrationFailure, CalibrationReport, CalibrationStatus, CalibrationStep,
-    SettingsFault, SettingsLoad, SettingsOutcome, SettingsRejection, SettingsReport,
+    HomingFailure, HomingStatus, SettingsFault, SettingsLoad, SettingsOutcome, SettingsRejection,
+    SettingsReport,
 };
 use std::fmt::Write as _;
 
@@ -52,6 +54,49 @@ pub fn failure_text(f: &CalibrationFailure) -> String {
             "measured, but the board could not store the result".into()
         }
         CalibrationFailure::Unsupported => "this board cannot run the calibration".into(),
+    }
+}
+
+/// The line for a homing search's end `status` on a joint with gear ratio `gear`.
+pub fn homing_line(status: &HomingStatus, gear: f64) -> String {
+    match status {
+        HomingStatus::Searching => "searching".into(),
+        HomingStatus::Done(r) => {
+            let rad = std::f64::consts::TAU * f64::from(r.turn_correction) / gear;
+            format!(
+                "stop found: turn count corrected by {:+} motor turns ({rad:+.4} rad at the joint), \
+                 stop {:+.4} rad from stop_position",
+                r.turn_correction, r.stop_error
+            )
+        }
+        HomingStatus::Failed(f) => format!("FAILED: {}", homing_failure_text(f)),
+        HomingStatus::Aborted => "ABORTED by Stop (turn count unchanged)".into(),
+    }
+}
+
+/// What a homing failure means, in words, with its value.
+pub fn homing_failure_text(f: &HomingFailure) -> String {
+    match f {
+        HomingFailure::NotStopped => "the board is not Stopped: send Stop first".into(),
+        HomingFailure::NotConfigured => "the board has no accepted configuration".into(),
+        HomingFailure::BadRequest => {
+            "the board refused the search (direction ±1; velocity, torque and travel_max > 0; \
+             torque ≤ the joint's torque_max)"
+                .into()
+        }
+        HomingFailure::NoStop => {
+            "no stop within travel_max (wrong direction, or the torque too low to tell a stall)"
+                .into()
+        }
+        HomingFailure::Ambiguous { turns, reading } => format!(
+            "the stall read {reading:+.4} rad, {turns:.2} motor turns from any reading of \
+             stop_position: measure stop_position again (if this joint's angle was right \
+             before homing, stop_position = {reading:.4}), or the stop is not repeatable"
+        ),
+        HomingFailure::Fault(fault) => format!(
+            "stopped by a fault: {:?} on joint {}",
+            fault.code, fault.joint
+        ),
     }
 }
 

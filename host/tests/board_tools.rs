@@ -1,4 +1,4 @@
-//! `hpm config get|set` and `hpm calibrate` against the emulated rig (`--rig`): each run
+//! `hpm config get|set`, `hpm calibrate` and `hpm home` against the emulated rig (`--rig`): each run
 //! starts an in-process rig (full electrical boards, real time, arms free) and talks to one
 //! board over its link, as it would to a real board.
 
@@ -232,4 +232,77 @@ fn jog_and_torque_test_refuse_what_the_limits_forbid() {
         assert!(t.contains(expect), "{args:?}: {t}");
         assert!(!t.contains("panicked"), "{args:?}: {t}");
     }
+}
+
+/// robots/crane-x7.toml with a `homing` section on joint1 (the base yaw) searching towards
+/// its lower limit (where the rig's world has its stop) with `stop_position`.
+fn robot_with_homing(dir: &std::path::Path, stop_position: f64) -> std::path::PathBuf {
+    let file = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../robots/crane-x7.toml"
+    ))
+    .expect("robot file");
+    let mut out = String::new();
+    let mut in_joint1 = false;
+    let mut added = false;
+    for line in file.lines() {
+        out.push_str(line);
+        out.push('\n');
+        in_joint1 |= line == "name = \"joint1\"";
+        if in_joint1 && !added && line.starts_with("plant =") {
+            out.push_str(&format!(
+                "homing = {{ direction = -1, velocity = 0.3, torque = 2.0, stop_position = {stop_position} }}\n"
+            ));
+            added = true;
+        }
+    }
+    assert!(added);
+    let path = dir.join("robot.toml");
+    std::fs::write(&path, out).expect("write robot file");
+    path
+}
+
+/// The commissioning flow of docs/flashing.md: a first search with a guessed stop angle
+/// reports where the joint stalled; with that as `stop_position` the search finds the stop,
+/// corrects nothing (the rig powers up with the count right) and the joint reads there.
+#[test]
+fn home_on_the_rig_reports_the_stall_then_finds_the_stop() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    // A joint with no homing section: refused, naming the file and what to add.
+    let out = hpm(&["home", "--rig", "--board", "1"]);
+    let t = text(&out);
+    println!("{t}");
+    assert!(!out.status.success(), "{t}");
+    assert!(
+        t.contains("no joint of board 1 has a `homing` section"),
+        "{t}"
+    );
+    assert!(t.contains("joints[0] (joint1)"), "{t}");
+
+    // The limit is 0.43 motor turns from where the arm stalls on the rig: ambiguous.
+    let home = |file: std::path::PathBuf| {
+        let out = hpm(&[
+            "home",
+            "--rig",
+            "--board",
+            "1",
+            "--robot",
+            file.to_str().unwrap(),
+        ]);
+        let t = text(&out);
+        println!("{t}");
+        (out.status.success(), t)
+    };
+    let line_number =
+        |t: &str, key: &str| number_after(t.lines().find(|l| l.contains(key)).expect(key), key);
+    let (ok, t) = home(robot_with_homing(dir.path(), -2.74));
+    assert!(!ok, "{t}");
+    let reading = line_number(&t, "stall read");
+    assert!((-2.745..-2.70).contains(&reading), "{reading}");
+
+    let (ok, t) = home(robot_with_homing(dir.path(), reading));
+    assert!(ok, "{t}");
+    assert!(t.contains("corrected by +0 motor turns"), "{t}");
+    let now = line_number(&t, "now reads");
+    assert!((now - reading).abs() < 0.005, "{now} vs {reading}");
 }

@@ -715,9 +715,15 @@ pub enum HomingFailure {
     BadRequest,
     /// The joint travelled `travel_max` without stalling.
     NoStop,
-    /// The stall was about half a motor turn from any reading of `stop_position` (the
-    /// distance in motor turns, 0.25 to 0.5): which turn it is cannot be told.
-    Ambiguous(f32),
+    /// The stall was about half a motor turn from any reading of `stop_position` (0.25 to
+    /// 0.5 turns): which turn it is cannot be told.
+    Ambiguous {
+        /// The distance, motor turns.
+        turns: f32,
+        /// The joint's reading at the stall, rad (with the count as it was: what
+        /// `stop_position` is, when the count was known right).
+        reading: f32,
+    },
     /// A fault stopped the search (the board latched it).
     Fault(Fault),
 }

@@ -1,14 +1,25 @@
 //! The joint → board → port mapping and the [`protocol::BoardConfig`] each board is sent.
 
 use protocol::{
-    BoardConfig, JointConfig, JointDynamics, JointLimits, MotorConfig, ReferenceMode, ServoGains,
-    TimeoutAction,
+    BoardConfig, HomingJoint, HomingRequest, JointConfig, JointDynamics, JointLimits, MotorConfig,
+    ReferenceMode, ServoGains, TimeoutAction,
 };
 
 use crate::description::{Joint, Reference, Robot};
 
 /// Port name meaning "the in-process emulated rig".
 pub const RIG_PORT: &str = "rig";
+
+/// What `hpm home` sends for one joint: its board and the request.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointHoming {
+    /// Index into [`Robot::joints`].
+    pub joint: usize,
+    /// Board id.
+    pub board: u8,
+    /// The Home request (the joint's index on its board and its search).
+    pub request: HomingRequest,
+}
 
 /// One board of the arm: which joints it drives, in the board's joint order.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -42,6 +53,35 @@ impl BoardInfo {
 }
 
 impl Robot {
+    /// The homing search of every joint with a `homing` section, board by board in chain
+    /// order (a board's joints one after the other, as its firmware homes them).
+    pub fn homing_requests(&self) -> Vec<JointHoming> {
+        let mut out = Vec::new();
+        for board in self.boards() {
+            for (on_board, &i) in board.joints.iter().enumerate() {
+                let j = &self.joints[i];
+                let Some(h) = &j.homing else {
+                    continue;
+                };
+                out.push(JointHoming {
+                    joint: i,
+                    board: board.id,
+                    request: HomingRequest {
+                        joint: on_board as u8,
+                        search: HomingJoint {
+                            direction: h.direction,
+                            velocity: h.velocity as f32,
+                            torque: h.torque as f32,
+                            stop_position: h.stop_position as f32,
+                            travel_max: h.travel(&j.limits) as f32,
+                        },
+                    },
+                });
+            }
+        }
+        out
+    }
+
     /// Board id and port of every joint, in chain order (id `None` for a locked joint; port
     /// the joint's own, else `[link] port`, else `None`). Unset ids default to one board per
     /// active joint, numbered 1, 2, … in chain order.

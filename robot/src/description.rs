@@ -178,6 +178,38 @@ pub struct Joint {
     /// The emulated plant's true joint friction (the rig's physics; the controller's model is
     /// in `control`).
     pub plant: Plant,
+    /// How `hpm home` finds the joint's angle behind its gear by a hard-stop search; absent:
+    /// the joint is not homed (an absolute encoder, or a pose known at power-up).
+    #[serde(default)]
+    pub homing: Option<Homing>,
+}
+
+/// A joint's hard-stop search (see `protocol::HomingRequest`).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Homing {
+    /// Which way the joint moves to its stop: +1 (increasing angle) or −1.
+    pub direction: i8,
+    /// Search speed, rad/s.
+    pub velocity: f64,
+    /// Largest torque the search applies, N·m (≤ `limits.torque_max`, and at least twice
+    /// the joint's friction and gravity load there, or friction stops it early).
+    pub torque: f64,
+    /// Joint angle at the hard stop while pushing with `torque`, rad (measured once: the
+    /// reading `hpm home` prints after homing a joint whose angle was right at power-up).
+    pub stop_position: f64,
+    /// Longest search travel, rad; default: the whole range (`position_max − position_min`)
+    /// plus 0.2 rad.
+    #[serde(default)]
+    pub travel_max: Option<f64>,
+}
+
+impl Homing {
+    /// The travel limit, rad, for a joint with `limits`.
+    pub fn travel(&self, limits: &Limits) -> f64 {
+        self.travel_max
+            .unwrap_or(limits.position_max - limits.position_min + 0.2)
+    }
 }
 
 /// Joint placement: a fixed transform from the parent link frame, then a rotation about

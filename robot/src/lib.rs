@@ -20,7 +20,7 @@ mod validate;
 
 pub use boards::{BoardInfo, RIG_PORT};
 pub use chain::{Body, Chain, ChainJoint};
-pub use description::{Gripper, Joint, LinkSettings, Robot};
+pub use description::{Gripper, Homing, Joint, LinkSettings, Robot};
 pub use error::RobotError;
 pub use validate::MAX_ROBOT_JOINTS;
 

@@ -323,6 +323,21 @@ fn validate_joint(c: &Checker, i: usize, j: &Joint, servo_hz: f64) -> Result<(),
         ));
     }
 
+    if let Some(h) = &j.homing {
+        if h.direction != 1 && h.direction != -1 {
+            return Err(c.fail(p("homing.direction"), h.direction, "must be +1 or -1"));
+        }
+        c.positive_up_to(&p("homing.velocity"), h.velocity, lm.velocity_max)?;
+        c.positive_up_to(&p("homing.torque"), h.torque, lm.torque_max)?;
+        let reach = lm.position_max - lm.position_min + 10.0;
+        c.within(
+            &p("homing.stop_position"),
+            h.stop_position,
+            lm.position_min - 10.0,
+            lm.position_max + 10.0,
+        )?;
+        c.positive_up_to(&p("homing.travel_max"), h.travel(lm), reach)?;
+    }
     c.within(&p("plant.viscous"), j.plant.viscous, 0.0, 1000.0)?;
     c.within(&p("plant.coulomb"), j.plant.coulomb, 0.0, 1000.0)?;
 

@@ -305,6 +305,34 @@ fn bad_values_name_file_field_and_value() {
             "-0.06",
             "closed_position",
         ),
+        (
+            "joints[0].homing",
+            homing("direction = 0"),
+            "joints[0].homing.direction",
+            "0",
+            "+1 or -1",
+        ),
+        (
+            "joints[0].homing",
+            homing("torque = 12.0"),
+            "joints[0].homing.torque",
+            "12",
+            "≤ 10",
+        ),
+        (
+            "joints[0].homing",
+            homing("velocity = 0.0"),
+            "joints[0].homing.velocity",
+            "0",
+            "> 0",
+        ),
+        (
+            "joints[0].homing",
+            homing("travel_max = -1.0"),
+            "joints[0].homing.travel_max",
+            "-1",
+            "> 0",
+        ),
     ];
     let text = shipped_text();
     let mut failures = Vec::new();
@@ -327,6 +355,44 @@ fn bad_values_name_file_field_and_value() {
         }
     }
     assert!(failures.is_empty(), "{failures:#?}");
+}
+
+/// A `homing` table for joint1 (torque_max 10 N·m) with `change` applied over valid values.
+fn homing(change: &str) -> Value {
+    let mut t: toml::Table =
+        toml::from_str("direction = -1\nvelocity = 0.2\ntorque = 2.0\nstop_position = -2.75")
+            .unwrap();
+    let edit: toml::Table = toml::from_str(change).unwrap();
+    t.extend(edit);
+    Value::Table(t)
+}
+
+#[test]
+fn homing_sections_become_requests_for_their_boards() {
+    let robot = Robot::load(SHIPPED).unwrap();
+    assert!(
+        robot.homing_requests().is_empty(),
+        "the shipped file homes nothing"
+    );
+    let mut doc: Value = toml::from_str(&shipped_text()).unwrap();
+    set(&mut doc, "joints[0].homing", homing(""));
+    set(
+        &mut doc,
+        "joints[3].homing",
+        homing("direction = 1\nstop_position = 2.8\ntravel_max = 1.5"),
+    );
+    let robot = Robot::from_toml_str(&toml::to_string(&doc).unwrap(), "edited.toml").unwrap();
+    let homed = robot.homing_requests();
+    assert_eq!(homed.len(), 2);
+    let (a, b) = (&homed[0], &homed[1]);
+    assert_eq!((a.joint, a.board, a.request.joint), (0, 1, 0));
+    assert_eq!(a.request.search.direction, -1);
+    // Default travel: the whole range plus 0.2 rad (joint1: ±2.74 rad).
+    assert!((a.request.search.travel_max - (2.0 * 2.74 + 0.2)).abs() < 1e-5);
+    let board_of_3 = robot.joint_boards()[3].0.unwrap();
+    assert_eq!((b.joint, b.board, b.request.joint), (3, board_of_3, 0));
+    assert_eq!(b.request.search.travel_max, 1.5);
+    assert_eq!(b.request.search.stop_position, 2.8);
 }
 
 /// The baud rate a never-configured board runs its link at (`DEFAULT_BAUD` of the firmware

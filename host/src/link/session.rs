@@ -3,8 +3,8 @@
 use super::{FramedLink, LinkError};
 use protocol::{
     ArmMode, BoardConfig, BoardSettings, CalibrationReport, CalibrationRequest, CalibrationStatus,
-    ConfigureResult, Frame, Hello, HelloAck, SettingsReport, Telemetry, ToBoard, ToHost,
-    PROTOCOL_VERSION, SCHEMA_HASH,
+    ConfigureResult, Frame, Hello, HelloAck, HomingReport, HomingRequest, HomingStatus,
+    SettingsReport, Telemetry, ToBoard, ToHost, PROTOCOL_VERSION, SCHEMA_HASH,
 };
 use std::time::Duration;
 use tokio::io::{AsyncRead, AsyncWrite};
@@ -234,6 +234,47 @@ impl<T: AsyncRead + AsyncWrite + Unpin> BoardSession<T> {
                 }
                 // A board-level failure (refused start).
                 CalibrationStatus::Done(_) | CalibrationStatus::Failed(_) => return Ok(reports),
+            }
+        }
+    }
+
+    /// Runs one homing search: sends Home and returns its reports up to the one that ended
+    /// it (Done, Failed or Aborted), calling `progress` on each as it comes. When `cancel`
+    /// completes first, sends Stop (which aborts it) and waits for the Aborted report; after
+    /// `limit` in all, sends Stop and fails with a timeout.
+    pub async fn home(
+        &mut self,
+        request: &HomingRequest,
+        limit: Duration,
+        cancel: impl std::future::Future<Output = ()>,
+        mut progress: impl FnMut(&HomingReport),
+    ) -> Result<Vec<HomingReport>, LinkError> {
+        let board = self.info.board_id;
+        self.link.send(&ToBoard::Home(*request)).await?;
+        let mut reports = Vec::new();
+        let mut stopping = false;
+        let deadline = tokio::time::Instant::now() + limit;
+        tokio::pin!(cancel);
+        loop {
+            let frame = tokio::select! {
+                f = self.link.recv() => f?,
+                () = &mut cancel, if !stopping => {
+                    stopping = true;
+                    self.link.send(&ToBoard::Stop).await?;
+                    continue;
+                }
+                () = tokio::time::sleep_until(deadline) => {
+                    self.link.send(&ToBoard::Stop).await?;
+                    return Err(LinkError::Timeout { board, what: "homing result", timeout: limit });
+                }
+            };
+            let ToHost::Homing(report) = frame.msg else {
+                continue;
+            };
+            progress(&report);
+            reports.push(report);
+            if report.status != HomingStatus::Searching {
+                return Ok(reports);
             }
         }
     }

@@ -165,7 +165,8 @@ pub fn homing_report() -> impl Strategy<Value = HomingReport> {
         Just(HomingFailure::NotConfigured),
         Just(HomingFailure::BadRequest),
         Just(HomingFailure::NoStop),
-        any_f32().prop_map(HomingFailure::Ambiguous),
+        (any_f32(), any_f32())
+            .prop_map(|(turns, reading)| HomingFailure::Ambiguous { turns, reading }),
         (unit_variant::<FaultCode>(), any::<u8>())
             .prop_map(|(code, joint)| HomingFailure::Fault(Fault { code, joint })),
     ];

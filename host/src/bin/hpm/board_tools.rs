@@ -1,15 +1,17 @@
-//! `hpm calibrate` and `hpm config get|set`: one board, one session, request and answer.
+//! `hpm calibrate`, `hpm home` and `hpm config get|set`: one board, one session, request and
+//! answer.
 
 use crate::wiring::{load_robot, locate};
 use crate::RigArgs;
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use host::calibration::{
-    all_done, apply_edit, failure_text, result_table, settings_table, step_line, SettingsEdit,
+    all_done, apply_edit, failure_text, homing_line, result_table, settings_table, step_line,
+    SettingsEdit,
 };
 use host::link::{ArmSide, BoardSession, BoxIo, Connector};
 use host::setup::{board_ports, connectors, link_baud, parse_port_list, Placement};
-use protocol::{CalibrationStatus, SettingsOutcome};
+use protocol::{CalibrationStatus, HomingStatus, SettingsOutcome};
 use std::time::Duration;
 
 /// Which board of the robot file.
@@ -76,6 +78,7 @@ fn side(arm: &str) -> ArmSide {
 struct OneBoard {
     session: BoardSession<BoxIo>,
     config: protocol::BoardConfig,
+    robot: robot::Robot,
     #[cfg(feature = "rig")]
     _rig: Option<host::rig::InProcessRig>,
 }
@@ -159,6 +162,7 @@ async fn open(args: &BoardArgs) -> Result<OneBoard> {
     Ok(OneBoard {
         session,
         config,
+        robot,
         #[cfg(feature = "rig")]
         _rig: rig,
     })
@@ -173,25 +177,8 @@ pub(crate) async fn calibrate(args: BoardArgs, current: f32, limit_s: f64) -> Re
         args.board,
         host::calibration::load_text(&b.session.info().settings)
     );
-    b.session
-        .stop()
-        .await
-        .context("Stop before the calibration")?;
-    let config = b.config.clone();
-    b.session.configure(&config).await.with_context(|| {
-        format!(
-            "configuring board {} from {}",
-            args.board,
-            args.rig.robot.display()
-        )
-    })?;
-    let cancel = async {
-        if tokio::signal::ctrl_c().await.is_ok() {
-            eprintln!("Ctrl-C: aborting the calibration");
-        } else {
-            std::future::pending::<()>().await
-        }
-    };
+    stop_and_configure(&mut b, &args).await?;
+    let cancel = ctrl_c("aborting the calibration");
     let reports = b
         .session
         .calibrate(current, Duration::from_secs_f64(limit_s), cancel, |r| {
@@ -221,6 +208,128 @@ pub(crate) async fn calibrate(args: BoardArgs, current: f32, limit_s: f64) -> Re
     }
     println!(
         "stored on board {}; it is used from the next Configure (`hpm config get` shows it)",
+        args.board
+    );
+    Ok(())
+}
+
+/// Completes at Ctrl-C, saying it is `doing` (never, where no Ctrl-C can be caught).
+async fn ctrl_c(doing: &str) {
+    if tokio::signal::ctrl_c().await.is_ok() {
+        eprintln!("Ctrl-C: {doing}");
+    } else {
+        std::future::pending::<()>().await
+    }
+}
+
+/// Stop, then Configure from the robot file (what every host session does first).
+async fn stop_and_configure(b: &mut OneBoard, args: &BoardArgs) -> Result<()> {
+    b.session.stop().await.context("Stop")?;
+    let config = b.config.clone();
+    b.session.configure(&config).await.with_context(|| {
+        format!(
+            "configuring board {} from {}",
+            args.board,
+            args.rig.robot.display()
+        )
+    })
+}
+
+/// `hpm home`: Configure from the robot file, then each joint of the board with a `homing`
+/// section (or only `--joint`) searches its hard stop in turn; prints each result and the
+/// joint's reading afterwards. Ctrl-C aborts the search (Stop). The board is Stopped after.
+pub(crate) async fn home(args: BoardArgs, joint: Option<String>, limit_s: f64) -> Result<()> {
+    let mut b = open(&args).await?;
+    let file = args.rig.robot.display().to_string();
+    let requests: Vec<_> = b
+        .robot
+        .homing_requests()
+        .into_iter()
+        .filter(|h| h.board == args.board)
+        .filter(|h| {
+            joint
+                .as_ref()
+                .is_none_or(|n| &b.robot.joints[h.joint].name == n)
+        })
+        .collect();
+    if requests.is_empty() {
+        let on_board: Vec<String> = b
+            .robot
+            .boards()
+            .into_iter()
+            .filter(|x| x.id == args.board)
+            .flat_map(|x| x.joints)
+            .map(|i| format!("joints[{i}] ({})", b.robot.joints[i].name))
+            .collect();
+        match &joint {
+            Some(n) if !on_board.iter().any(|j| j.contains(&format!("({n})"))) => bail!(
+                "--joint {n}: board {} of {file} drives {}",
+                args.board,
+                on_board.join(", ")
+            ),
+            _ => bail!(
+                "{file}: no joint of board {} has a `homing` section ({} need one: \
+                 homing = {{ direction, velocity, torque, stop_position }}, see docs/flashing.md)",
+                args.board,
+                on_board.join(", ")
+            ),
+        }
+    }
+    stop_and_configure(&mut b, &args).await?;
+    let mut failed = Vec::new();
+    for h in requests {
+        let name = b.robot.joints[h.joint].name.clone();
+        let s = h.request.search;
+        println!(
+            "{name}: searching its stop towards {:+} at {} rad/s with at most {} N·m (stop at {} rad, travel ≤ {:.2} rad)",
+            s.direction, s.velocity, s.torque, s.stop_position, s.travel_max
+        );
+        let cancel = ctrl_c("stopping the search");
+        let reports = b
+            .session
+            .home(&h.request, Duration::from_secs_f64(limit_s), cancel, |_| {})
+            .await
+            .with_context(|| format!("homing {name} on board {}", args.board))?;
+        let last = reports.last().map(|r| r.status);
+        let gear = f64::from(
+            b.config.joints[usize::from(h.request.joint)]
+                .motor
+                .gear_ratio,
+        );
+        if let Some(status) = last {
+            println!("{name}: {}", homing_line(&status, gear));
+        }
+        if !matches!(last, Some(HomingStatus::Done(_))) {
+            failed.push(name.clone());
+            if matches!(last, Some(HomingStatus::Aborted)) {
+                break;
+            }
+            continue;
+        }
+        // The tick that reported Done still measured with the old count: skip a few.
+        let mut reading = None;
+        for _ in 0..5 {
+            let t = b
+                .session
+                .next_telemetry(Duration::from_millis(500))
+                .await
+                .with_context(|| format!("reading {name} after homing"))?;
+            reading = t.and_then(|t| t.joints.get(usize::from(h.request.joint)).copied());
+        }
+        match reading {
+            Some(j) => println!("{name}: now reads {:+.4} rad", j.position),
+            None => bail!("board {}: no telemetry after homing {name}", args.board),
+        }
+    }
+    if !failed.is_empty() {
+        bail!(
+            "board {}: homing did not complete for {}",
+            args.board,
+            failed.join(", ")
+        );
+    }
+    println!(
+        "board {} homed; the correction holds until the board is powered off (a Configure keeps it)",
         args.board
     );
     Ok(())

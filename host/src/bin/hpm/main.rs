@@ -249,6 +249,20 @@ enum Cmd {
         #[arg(long, default_value_t = 20.0, value_parser = host::setup::positive_seconds)]
         timeout: f64,
     },
+    /// Finds the angle behind the gear of each joint of one board that has a `homing`
+    /// section in the robot file: the joint moves slowly to its hard stop with little torque,
+    /// and the board corrects its motor turn count (kept until power-off); prints each result
+    /// and the joint's reading. Ctrl-C stops the search.
+    Home {
+        #[command(flatten)]
+        board: board_tools::BoardArgs,
+        /// Only this joint (its name in the robot file).
+        #[arg(long)]
+        joint: Option<String>,
+        /// Give up on a joint (and Stop) after this long, s.
+        #[arg(long, default_value_t = 60.0, value_parser = host::setup::positive_seconds)]
+        timeout: f64,
+    },
     /// Lists the serial ports (or probes the ports given) and asks each who is on it: board
     /// id, joints, firmware version, protocol and schema hash, and whether this host can talk
     /// to it
@@ -366,6 +380,11 @@ fn main() -> Result<()> {
                 current,
                 timeout,
             } => board_tools::calibrate(board, current, timeout).await,
+            Cmd::Home {
+                board,
+                joint,
+                timeout,
+            } => board_tools::home(board, joint, timeout).await,
             Cmd::Config { cmd } => board_tools::config(cmd).await,
             Cmd::Ports {
                 ports,
