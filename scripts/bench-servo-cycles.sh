@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Instructions and modelled Cortex-M4F cycles of one servo step (Controller::servo_tick +
-# transmit, BilateralFollower, Telemetry every tick), for 1 and 7 joints, of one Command
+# Instructions and modelled Cortex-M4F cycles of one servo step (Controller::servo_tick + the
+# link out as the ESC1 does it, by DMA from the transmit queue; BilateralFollower, Telemetry
+# every tick), for 1 and 7 joints, of one Command
 # receive, and of one current-loop step, counted on the executed path in QEMU.
 #
 # Builds firmware/benches-cortex-m/qemu (a mps2-an386 binary that configures a Controller
@@ -182,8 +183,8 @@ awk -v budget_servo="$BUDGET_SERVO" -v budget_current="$BUDGET_CURRENT" \
   }' "$work/counts" "$work/runs" || status=$?
 
 # Where the servo steps' instructions go (all servo brackets, by the function the executed
-# code belongs to after inlining; servo_bench::servo_step is the transmit loop, TxQueue::pop_into
-# inlined).
+# code belongs to after inlining; servo_bench::servo_step is the link out: the queue's
+# transmit_consume and transmit_peek).
 echo
 echo "servo step instructions by function (all measured ticks, 1 and 7 joints):"
 total=$(awk '{s += $2} END {print s}' "$work/profile")

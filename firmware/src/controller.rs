@@ -817,6 +817,19 @@ impl Controller {
         self.tx.pop_into(out)
     }
 
+    /// Link out without a copy: the oldest outgoing bytes that lie contiguous in the queue,
+    /// for a DMA transfer to send from where they are. They stay queued and untouched until
+    /// [`Controller::transmit_consume`].
+    pub fn transmit_peek(&self) -> &[u8] {
+        self.tx.peek()
+    }
+
+    /// Drops the oldest `n` outgoing bytes: a transfer of [`Controller::transmit_peek`]'s
+    /// bytes has finished.
+    pub fn transmit_consume(&mut self, n: usize) {
+        self.tx.consume(n);
+    }
+
     /// Outgoing bytes waiting in the queue.
     pub fn transmit_pending(&self) -> usize {
         self.tx.pending()

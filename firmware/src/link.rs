@@ -96,13 +96,30 @@ impl TxQueue {
 
     /// Moves up to `out.len()` queued bytes into `out`; returns how many.
     pub fn pop_into(&mut self, out: &mut [u8]) -> usize {
-        let n = out.len().min(self.len);
-        let first = n.min(TX_CAPACITY - self.head);
-        let (before_end, after_wrap) = out[..n].split_at_mut(first);
-        before_end.copy_from_slice(&self.buf[self.head..self.head + first]);
-        if !after_wrap.is_empty() {
-            after_wrap.copy_from_slice(&self.buf[..n - first]);
+        let mut n = 0;
+        // At most two contiguous pieces: up to the ring's end, then from its start.
+        for _ in 0..2 {
+            let piece = self.peek();
+            let k = piece.len().min(out.len() - n);
+            out[n..n + k].copy_from_slice(&piece[..k]);
+            self.consume(k);
+            n += k;
         }
+        n
+    }
+
+    /// The oldest queued bytes that lie contiguous in the ring (all of them, or those up to
+    /// the ring's end): what a DMA transfer sends straight from the queue, with no copy.
+    /// They stay queued, and no [`TxQueue::push`] writes over them, until
+    /// [`TxQueue::consume`] drops them.
+    pub fn peek(&self) -> &[u8] {
+        let n = self.len.min(TX_CAPACITY - self.head);
+        &self.buf[self.head..self.head + n]
+    }
+
+    /// Drops the oldest `n` queued bytes (at most [`TxQueue::pending`]): they were sent.
+    pub fn consume(&mut self, n: usize) {
+        let n = n.min(self.len);
         self.len -= n;
         // An emptied ring starts over at offset 0, so the next frame is encoded in place.
         self.head = if self.len == 0 {
@@ -110,7 +127,6 @@ impl TxQueue {
         } else {
             (self.head + n) % TX_CAPACITY
         };
-        n
     }
 
     /// Bytes waiting to be sent.
@@ -221,5 +237,59 @@ mod tests {
         assert_eq!(seen, next_nonce);
         assert_eq!(q.dropped(), 0);
         assert!(wrapped > 0);
+    }
+
+    /// A zero-copy transfer (what the B-G431B-ESC1's DMA does): the peeked bytes stay as
+    /// they were while frames keep being pushed, until they are consumed, around the ring's
+    /// end too; every frame arrives whole and in order.
+    #[test]
+    fn peeked_bytes_stay_untouched_until_consumed() {
+        let mut q = TxQueue::new();
+        let mut dec: Decoder<ToHost> = Decoder::new();
+        let (mut next, mut seen, mut partial_peeks) = (0u32, 0u32, 0);
+        for round in 0..300u32 {
+            let in_flight = std::vec::Vec::from(q.peek());
+            if in_flight.len() < q.pending() {
+                partial_peeks += 1; // the queued bytes wrap: the rest goes next time
+            }
+            // While the "DMA" reads, the servo pushes more (so the ring never empties and
+            // its head goes round).
+            for _ in 0..1 + round % 2 {
+                if q.push(
+                    5,
+                    &ToHost::Pong(Pong {
+                        nonce: next,
+                        tick: round,
+                    }),
+                ) {
+                    next += 1;
+                }
+            }
+            assert_eq!(
+                &q.peek()[..in_flight.len()],
+                &in_flight[..],
+                "round {round}"
+            );
+            q.consume(in_flight.len());
+            dec.feed_slice(&in_flight, |r| {
+                let ToHost::Pong(p) = r.expect("a queued frame decodes").msg else {
+                    panic!("not a Pong");
+                };
+                assert_eq!(p.nonce, seen);
+                seen += 1;
+            });
+        }
+        while !q.peek().is_empty() {
+            let n = q.peek().len();
+            dec.feed_slice(q.peek(), |r| {
+                assert!(r.is_ok());
+                seen += 1;
+            });
+            q.consume(n);
+        }
+        println!("{seen} frames, {partial_peeks} peeks stopped at the ring's end");
+        assert_eq!(seen, next);
+        assert_eq!(q.dropped(), 0);
+        assert!(partial_peeks > 0);
     }
 }

@@ -7,7 +7,9 @@
 //! tick late, and every servo tick is bracketed by [`mark_servo_begin`] / [`mark_end`]:
 //! the bracket holds [`Controller::servo_tick`] (estimation, modes, faults, the bilateral
 //! law, Telemetry every tick and Diagnostics every 10th, each encoded and COBS-framed with
-//! its CRC into the transmit queue) and [`Controller::transmit`] draining the queue. The
+//! its CRC into the transmit queue) and the link out as the B-G431B-ESC1 does it (the last
+//! transfer's bytes dropped, the next transfer handed the queue's bytes where they lie,
+//! [`Controller::transmit_peek`]; the DMA's copy costs the CPU nothing). The
 //! Command's [`Controller::receive`] is bracketed separately ([`mark_receive_begin`]), as is
 //! one [`CurrentLoop::step`] per current-loop period ([`mark_current_begin`]) on a
 //! memory-backed motor stage driven by the servo's current command.
@@ -73,7 +75,7 @@ fn mark<const ID: u32>() {
     }
 }
 
-/// Start of a measured servo step (`servo_tick` + `transmit`).
+/// Start of a measured servo step (`servo_tick` + link out).
 #[no_mangle]
 #[inline(never)]
 pub extern "C" fn mark_servo_begin() {
@@ -196,26 +198,23 @@ fn feedback(units: &JointUnits, theta: f32, iq: f32) -> CurrentFeedback {
     }
 }
 
-/// One measured servo step.
+/// One measured servo step, link out as the B-G431B-ESC1 does it: the DMA transfer of the
+/// last step's bytes has finished, so the queue drops them first (an empty queue encodes
+/// every frame in place), and the next transfer starts from the queue itself (no copy).
+/// `in_flight` is the bytes of the transfer running.
 #[inline(never)]
 fn servo_step(
     controller: &mut Controller,
     fb: &[CurrentFeedback],
     out: &mut [CurrentCommand],
-    tx: &mut [u8],
+    in_flight: &mut usize,
 ) -> usize {
     mark_servo_begin();
+    controller.transmit_consume(*in_flight);
     controller.servo_tick(fb, out);
-    let mut sent = 0;
-    loop {
-        let n = controller.transmit(tx);
-        if n == 0 {
-            break;
-        }
-        sent += n;
-    }
+    *in_flight = controller.transmit_peek().len();
     mark_end();
-    sent
+    *in_flight
 }
 
 /// Configures and arms a `joints`-joint controller, then measures [`MEASURED_TICKS`] servo
@@ -259,6 +258,7 @@ fn servo_run<const J: usize>() -> CurrentCommand {
         *f = feedback(&units, leader(0, j).0, 0.0);
     }
     let mut telemetry_bytes = 0;
+    let mut in_flight = 0;
     for tick in 0..WARMUP_TICKS + MEASURED_TICKS {
         let measured = tick >= WARMUP_TICKS;
         if tick == 2 {
@@ -290,11 +290,12 @@ fn servo_run<const J: usize>() -> CurrentCommand {
             mark_end();
         }
         if measured {
-            telemetry_bytes = servo_step(&mut controller, &fb, &mut out, &mut tx);
+            telemetry_bytes = servo_step(&mut controller, &fb, &mut out, &mut in_flight);
         } else {
-            while controller.transmit(&mut tx) > 0 {}
+            controller.transmit_consume(in_flight);
             controller.servo_tick(&fb, &mut out);
             while controller.transmit(&mut tx) > 0 {}
+            in_flight = 0;
         }
         // The follower tracks the leader one tick late, drawing the commanded current.
         for (j, f) in fb.iter_mut().enumerate() {

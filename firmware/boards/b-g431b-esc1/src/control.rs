@@ -153,6 +153,12 @@ impl ServoTask {
             controller, link, ..
         } = self;
         link.receive(|bytes| controller.receive(bytes));
+        // The last tick's transfer is over (it takes ~0.2 ms of the 1 ms tick at 2 Mbaud):
+        // drop its bytes now, so that this tick's frames find the queue empty and are
+        // encoded in place.
+        if let Some(sent) = link.take_finished() {
+            controller.transmit_consume(sent);
+        }
         let (feedback, current_cycles, overruns) = exchange.lock(|x| x.take_feedback());
         for _ in 0..overruns {
             controller.record_overrun();
@@ -222,7 +228,14 @@ impl ServoTask {
             }
             controller.store_finished(ok);
         }
-        link.transmit(|buf| controller.transmit(buf));
+        // Link out, no copy: the transfer starts from the transmit queue itself.
+        if let Some(sent) = link.take_finished() {
+            controller.transmit_consume(sent);
+            // SAFETY: the controller (a 'static RTIC resource in SRAM) keeps the peeked bytes
+            // queued and untouched until `transmit_consume`, which runs only once the
+            // transfer is over.
+            unsafe { link.start(controller.transmit_peek()) };
+        }
         let servo_cycles = DwtCycles::now().wrapping_sub(start);
         controller.record_timing(current_cycles, servo_cycles);
 

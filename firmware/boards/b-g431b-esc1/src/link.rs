@@ -4,8 +4,9 @@
 //! - RX: DMA1 channel 1, circular, into a ring buffer; [`Link::receive`] hands over what
 //!   arrived since the last call (the servo task polls it every tick, so with a 1 KiB ring
 //!   and 2 Mbaud ≈ 200 bytes/ms nothing is overwritten unless the task stalls for 5 ms).
-//! - TX: DMA1 channel 2, one frame buffer; [`Link::transmit`] starts a transfer when the
-//!   previous one has finished.
+//! - TX: DMA1 channel 2, straight from the controller's transmit queue (no copy):
+//!   [`Link::start`] sends a slice of it, [`Link::take_finished`] says when the transfer is
+//!   over and how many bytes it sent, so the queue can drop them.
 //! - DMAMUX request lines: USART2_RX = 26, USART2_TX = 27 (RM0440 table 91).
 
 use crate::board::{usart_brr, SYSCLK_HZ};
@@ -15,8 +16,6 @@ use stm32g4::stm32g431::{DMA1, DMAMUX, RCC, USART2};
 
 /// Receive ring size, bytes.
 pub const RX_LEN: usize = 1024;
-/// Transmit buffer size, bytes (larger than one telemetry frame for 8 joints).
-pub const TX_LEN: usize = 512;
 
 const USART2_BASE: u32 = 0x4000_4400;
 const USART_RDR: u32 = 0x24;
@@ -35,8 +34,9 @@ pub struct Link {
     usart: USART2,
     dma: DMA1,
     rx: &'static mut [u8; RX_LEN],
-    tx: &'static mut [u8; TX_LEN],
     read: usize,
+    /// Bytes of the transfer last started (0: none since the last `take_finished`).
+    in_flight: usize,
     /// Bytes handed to the TX DMA in total.
     pub sent: u32,
 }
@@ -52,7 +52,6 @@ impl Link {
         dmamux: &DMAMUX,
         rcc: &RCC,
         rx: &'static mut [u8; RX_LEN],
-        tx: &'static mut [u8; TX_LEN],
     ) -> Self {
         rcc.apb1enr1().modify(|_, w| w.usart2en().set_bit());
         rcc.ahb1enr()
@@ -88,8 +87,8 @@ impl Link {
             usart,
             dma,
             rx,
-            tx,
             read: 0,
+            in_flight: 0,
             sent: 0,
         }
     }
@@ -118,29 +117,43 @@ impl Link {
         ch.cr().read().bits() & DMA_EN == 0 || ch.ndtr().read().bits() == 0
     }
 
-    /// If the transmitter is idle, lets `fill` write up to [`TX_LEN`] bytes and sends them;
-    /// returns how many were sent (0 while busy or when `fill` had nothing).
-    pub fn transmit(&mut self, fill: impl FnOnce(&mut [u8]) -> usize) -> usize {
+    /// `None` while a transfer runs; once the transmitter is idle, how many bytes the
+    /// transfer started last sent (0 if none), counted once.
+    pub fn take_finished(&mut self) -> Option<usize> {
         if !self.tx_idle() {
-            return 0;
+            return None;
         }
-        let n = fill(&mut self.tx[..]).min(TX_LEN);
+        Some(core::mem::take(&mut self.in_flight))
+    }
+
+    /// Starts sending `bytes` by DMA (call only when [`Link::take_finished`] said the
+    /// transmitter is idle); an empty slice starts nothing.
+    ///
+    /// # Safety
+    ///
+    /// `bytes` must stay where they are, unchanged, until [`Link::take_finished`] returns
+    /// `Some`: the DMA reads them from memory while the caller runs on. The controller's
+    /// transmit queue keeps that promise for its [`firmware::Controller::transmit_peek`]
+    /// bytes until `transmit_consume` (and it is a `'static` resource, in SRAM that DMA1 can
+    /// read, not CCM SRAM).
+    pub unsafe fn start(&mut self, bytes: &[u8]) {
+        let n = bytes.len();
         if n == 0 {
-            return 0;
+            return;
         }
         let ch = self.dma.ch(1);
-        // SAFETY: channel disabled before reprogramming; the buffer is 'static and not
-        // touched again until NDTR reaches 0.
+        // SAFETY: channel disabled before reprogramming; the caller keeps `bytes` in place
+        // until the transfer is over (NDTR 0).
         unsafe {
             ch.cr().write(|w| w.bits(0));
             // Clear channel 2's flags (CGIF2).
             self.dma.ifcr().write(|w| w.bits(1 << 4));
-            ch.mar().write(|w| w.bits(self.tx.as_ptr() as u32));
+            ch.mar().write(|w| w.bits(bytes.as_ptr() as u32));
             ch.ndtr().write(|w| w.bits(n as u32));
             ch.cr()
                 .write(|w| w.bits(DMA_MINC | DMA_DIR_M2P | DMA_PL_HIGH | DMA_EN));
         }
+        self.in_flight = n;
         self.sent = self.sent.wrapping_add(n as u32);
-        n
     }
 }

@@ -115,7 +115,7 @@ mod app {
     use g431::gate_driver::PowerStageMonitor;
     use g431::glue::Exchange;
     use g431::gpio::{self, Button, Led};
-    use g431::link::{Link, RX_LEN, TX_LEN};
+    use g431::link::{Link, RX_LEN};
     use g431::motor::Esc1Motor;
     use g431::pwm::Tim1Pwm;
     use g431::watchdog::{self, Iwdg};
@@ -134,7 +134,7 @@ mod app {
         servo: ServoTask,
     }
 
-    #[init(local = [rx: [u8; RX_LEN] = [0; RX_LEN], tx: [u8; TX_LEN] = [0; TX_LEN]])]
+    #[init(local = [rx: [u8; RX_LEN] = [0; RX_LEN]])]
     fn init(cx: init::Context) -> (Shared, Local) {
         ccm::load();
         let mut core = cx.core;
@@ -240,15 +240,7 @@ mod app {
             }
         }
         let encoder = AbzEncoder::new(dp.TIM4, &dp.RCC, encoder_reversed, encoder_counts);
-        let link = Link::new(
-            baud,
-            dp.USART2,
-            dp.DMA1,
-            &dp.DMAMUX,
-            &dp.RCC,
-            cx.local.rx,
-            cx.local.tx,
-        );
+        let link = Link::new(baud, dp.USART2, dp.DMA1, &dp.DMAMUX, &dp.RCC, cx.local.rx);
 
         let identity = BoardIdentity {
             board_id: FACTORY_BOARD_ID,
