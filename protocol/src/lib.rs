@@ -5,6 +5,7 @@
 //!
 //! - [`message`]: every message, host → board ([`ToBoard`]) and board → host ([`ToHost`]);
 //! - [`frame`]: how one message becomes bytes on the wire (header, postcard, CRC-32, COBS);
+//! - [`line`]: the worst-case stream sizes and the share of a UART line they take;
 //! - [`decoder`]: the streaming decoder both sides use, which resynchronises after garbage and
 //!   counts what it rejects;
 //! - [`schema`]: the protocol version and the schema hash that make mismatched builds refuse
@@ -13,29 +14,31 @@
 //! # Frame sizes
 //!
 //! Worst case (every varint at its longest, the largest enum discriminants, no zero byte),
-//! measured by `tests/sizes.rs`, which also checks the line budget. Line use is of one
-//! direction's wire of a 3 Mbaud 8N1 UART (10 bits a byte, so 300 bytes per 1 ms tick):
+//! measured by `tests/sizes.rs`:
 //!
-//! | frame | joints | raw bytes | bytes on the wire | line use at 1 kHz, 3 Mbaud 8N1 |
+//! | frame | joints | raw bytes | bytes on the wire | sent |
 //! |---|---|---|---|---|
-//! | Command (host → board) | 7 | 124 | 126 | 42.0 % |
-//! | Telemetry (board → host) | 7 | 140 | 142 | 47.3 % |
-//! | Diagnostics (every 10 ticks by default) | – | 85 | 87 | 2.9 % |
+//! | Command (host → board) | 7 | 124 | 126 | one per telemetry frame |
+//! | Telemetry (board → host) | 7 | 140 | 142 | every `telemetry_decimation` ticks |
+//! | Diagnostics | – | 85 | 87 | every `diagnostics_decimation` ticks |
 //! | HelloAck | – | 42 | 44 | once per session |
 //! | Configure | 7 | 645 | 649 | once per session |
 //! | Configure | 8 ([`MAX_JOINTS`]) | 731 | 735 | once per session, ≤ [`MAX_FRAME`] |
 //! | Settings (board → host) | 8 | 283 | 286 | on request |
 //! | SetSettings (host → board) | 8 | 274 | 277 | on request |
 //!
-//! A UART is full duplex: commands and telemetry travel on separate wires, so each direction
-//! is budgeted against its own line, at most 50 % each (both together would be 89.3 % of one
-//! line). Below 254 raw bytes COBS always adds exactly one byte, so the wire size of the
-//! streamed frames does not depend on their content, only on the varints' lengths.
+//! Command and Telemetry take 16 bytes per joint on top of 14 and 28 ([`line`]). Below 254
+//! raw bytes COBS always adds exactly one byte, so the wire size of the streamed frames does
+//! not depend on their content, only on the varints' lengths.
 //!
-//! Diagnostics share the board → host wire with Telemetry: every 10 ticks they bring it to
-//! 50.23 % in the worst case, every 11 ticks or rarer keeps it within 50 %. A board driving
-//! [`MAX_JOINTS`] = 8 joints sends 158-byte Telemetry (52.7 %): over the budget at 1 kHz on
-//! 3 Mbaud, so such a board needs a faster line or `telemetry_decimation` 2.
+//! Line use ([`line::stream_load`]): a UART is full duplex, so commands and telemetry
+//! travel on separate wires and each direction is budgeted at 50 % of its own line
+//! ([`line::LINE_BUDGET`]). At the firmware's default 2 Mbaud 8N1 and 1 kHz, with
+//! diagnostics every 100 ticks, a one-joint board (the B-G431B-ESC1) takes 15.0 % (host →
+//! board) and 23.4 % (board → host); a 7-joint board would take 63.0 % and 71.4 %, over
+//! the budget: it needs 3 Mbaud, or telemetry every second tick at 1.5 Mbaud. The robot
+//! file's check (`robot::Robot::load`) refuses a `[link] baud` too slow for its boards,
+//! naming the rate they need ([`line::baud_needed`]).
 //!
 //! # Fuzzing
 //!
@@ -55,6 +58,7 @@
 mod crc32;
 pub mod decoder;
 pub mod frame;
+pub mod line;
 // Configure is ~700 bytes beside a 1-byte Stop; without alloc there is nothing to box it in,
 // and a decoder holds one message at a time.
 #[allow(clippy::large_enum_variant)]

@@ -13,14 +13,6 @@ use protocol::frame::{cobs_max_len, CRC_LEN, HEADER_LEN, MAX_RAW};
 use protocol::*;
 use serde::Serialize;
 
-/// 3 Mbaud, 8N1: 10 bits on the line per byte.
-const BAUD: f64 = 3_000_000.0;
-const BITS_PER_BYTE: f64 = 10.0;
-/// Servo (and streaming) rate, Hz.
-const RATE_HZ: f64 = 1000.0;
-/// Largest share of one direction's line the streamed frames may use.
-const BUDGET: f64 = 0.5;
-
 /// A float with no zero byte.
 const F: f32 = f32::from_bits(0x3FA5_A5A5);
 
@@ -38,11 +30,6 @@ fn sizes<M: Serialize>(msg: &M) -> (usize, usize) {
         );
     }
     (raw, wire_bound)
-}
-
-/// Share of one line that `bytes` per tick use at RATE_HZ.
-fn line_share(bytes_per_tick: f64) -> f64 {
-    bytes_per_tick * BITS_PER_BYTE * RATE_HZ / BAUD
 }
 
 fn worst_command(n: usize) -> ToBoard {
@@ -243,68 +230,48 @@ fn largest_configure_fits_max_frame() {
     println!("MAX_RAW {MAX_RAW} B");
 }
 
+/// `protocol::line`'s worst-case stream frames are the encoder's, for every joint count.
 #[test]
-fn default_seven_joint_stream_fits_half_of_a_3_mbaud_line_at_1_khz() {
-    let (_, down) = sizes(&worst_command(7));
-    let (_, up) = sizes(&worst_telemetry(7));
-    let bytes_per_tick = BAUD / BITS_PER_BYTE / RATE_HZ;
-    let (down_share, up_share) = (line_share(down as f64), line_share(up as f64));
-    println!(
-        "3 Mbaud 8N1 at 1 kHz = {bytes_per_tick:.0} B per tick per direction; \
-         budget {:.0} %",
-        BUDGET * 100.0
-    );
-    println!(
-        "host -> board: Command {down} B = {:.1} % of its line",
-        down_share * 100.0
-    );
-    println!(
-        "board -> host: Telemetry {up} B = {:.1} % of its line",
-        up_share * 100.0
-    );
-    println!(
-        "both together: {} B = {:.1} % of one line (a UART is full duplex: each has its own)",
-        down + up,
-        (down_share + up_share) * 100.0
-    );
-    assert!(
-        down_share <= BUDGET,
-        "Command uses {:.1} %",
-        down_share * 100.0
-    );
-    assert!(
-        up_share <= BUDGET,
-        "Telemetry uses {:.1} %",
-        up_share * 100.0
-    );
+fn line_budget_frame_sizes_match_the_encoder() {
+    for n in 0..=MAX_JOINTS {
+        assert_eq!(
+            sizes(&worst_command(n)).1,
+            line::command_wire_max(n),
+            "{n} joints"
+        );
+        assert_eq!(
+            sizes(&worst_telemetry(n)).1,
+            line::telemetry_wire_max(n),
+            "{n} joints"
+        );
+    }
+    assert_eq!(sizes(&worst_diagnostics()).1, line::DIAGNOSTICS_WIRE_MAX);
+}
 
-    // Diagnostics share the board -> host wire: how often may they go with Telemetry?
-    let (_, diag) = sizes(&worst_diagnostics());
-    let with_diag = |decimation: u32| line_share(up as f64 + diag as f64 / decimation as f64);
-    let min_decimation = (1..=1000)
-        .find(|&d| with_diag(d) <= BUDGET)
-        .expect("some decimation fits");
+/// The figures the crate docs quote: at the firmware's default 2 Mbaud and 1 kHz a one-joint
+/// board (the B-G431B-ESC1) is well within the budget; a 7-joint board is not, and needs
+/// 3 Mbaud (or telemetry every second tick).
+#[test]
+fn stream_load_at_the_default_baud() {
+    let baud = 2_000_000;
+    let (down1, up1) = line::stream_load(1, 1000, 1, 100, baud);
+    let (down7, up7) = line::stream_load(7, 1000, 1, 100, baud);
     println!(
-        "board -> host with Diagnostics ({diag} B) every 10 ticks: {:.2} %; \
-         every {min_decimation} ticks or rarer keeps it within {:.0} %",
-        with_diag(10) * 100.0,
-        BUDGET * 100.0
+        "2 Mbaud, 1 kHz, diagnostics every 100 ticks: 1 joint {:.1} % / {:.1} %, \
+         7 joints {:.1} % / {:.1} % (host -> board / board -> host)",
+        down1 * 100.0,
+        up1 * 100.0,
+        down7 * 100.0,
+        up7 * 100.0
     );
-    assert!(with_diag(min_decimation) <= BUDGET);
-    assert_eq!(min_decimation, 11, "the crate docs quote this figure");
-
-    // The most a board may drive: MAX_JOINTS (reported, not budgeted: the default robot's
-    // boards drive 7 joints or fewer).
-    let (_, down8) = sizes(&worst_command(MAX_JOINTS));
-    let (_, up8) = sizes(&worst_telemetry(MAX_JOINTS));
-    println!(
-        "{MAX_JOINTS} joints on one board: Command {down8} B = {:.1} %, Telemetry {up8} B = {:.1} %",
-        line_share(down8 as f64) * 100.0,
-        line_share(up8 as f64) * 100.0
-    );
-    assert_eq!(
-        (down8, up8),
-        (142, 158),
-        "the crate docs quote these figures"
-    );
+    assert!(down1 <= line::LINE_BUDGET && up1 <= line::LINE_BUDGET);
+    assert!(down7 > line::LINE_BUDGET && up7 > line::LINE_BUDGET);
+    assert_eq!(line::baud_needed(1, 1000, 1, 100), Some(1_000_000));
+    assert_eq!(line::baud_needed(7, 1000, 1, 100), Some(3_000_000));
+    assert_eq!(line::baud_needed(7, 1000, 2, 100), Some(1_500_000));
+    assert_eq!(line::baud_needed(MAX_JOINTS, 1000, 1, 10), Some(3_500_000));
+    // The crate docs' table.
+    let percent = |x: f64| (x * 1000.0).round() / 10.0;
+    assert_eq!((percent(down1), percent(up1)), (15.0, 23.4));
+    assert_eq!((percent(down7), percent(up7)), (63.0, 71.4));
 }

@@ -181,6 +181,7 @@ pub(crate) fn validate(robot: &Robot) -> Result<(), RobotError> {
         }
     }
     validate_boards(&c, robot)?;
+    validate_line_load(&c, robot)?;
     if let Some(g) = &robot.gripper {
         let last = robot.joints.len() - 1;
         if g.joint != robot.joints[last].name {
@@ -212,6 +213,51 @@ pub(crate) fn validate(robot: &Robot) -> Result<(), RobotError> {
                 ),
             ));
         }
+    }
+    Ok(())
+}
+
+/// Every board's streams fit within half of each direction of its link at `[link] baud`
+/// (`protocol::line`).
+fn validate_line_load(c: &Checker, robot: &Robot) -> Result<(), RobotError> {
+    use protocol::line::{baud_needed, stream_load, LINE_BUDGET};
+    let b = &robot.boards;
+    for board in robot.boards() {
+        let n = board.joints.len();
+        let (down, up) = stream_load(
+            n,
+            b.servo_hz,
+            b.telemetry_decimation,
+            b.diagnostics_decimation,
+            robot.link.baud,
+        );
+        if down <= LINE_BUDGET && up <= LINE_BUDGET {
+            continue;
+        }
+        let needed = match baud_needed(
+            n,
+            b.servo_hz,
+            b.telemetry_decimation,
+            b.diagnostics_decimation,
+        ) {
+            Some(rate) => {
+                format!("needs at least {rate} bit/s, or a larger boards.telemetry_decimation")
+            }
+            None => "no rate up to 12 Mbit/s carries it: raise boards.telemetry_decimation".into(),
+        };
+        return Err(c.fail(
+            "link.baud",
+            robot.link.baud,
+            format!(
+                "board {} streams {n} joints at {} Hz: {:.0} % of the host → board line and \
+                 {:.0} % of the board → host line, over the {:.0} % budget; {needed}",
+                board.id,
+                b.servo_hz / u32::from(b.telemetry_decimation.max(1)),
+                down * 100.0,
+                up * 100.0,
+                LINE_BUDGET * 100.0
+            ),
+        ));
     }
     Ok(())
 }

@@ -108,6 +108,34 @@ fn explicit_boards_group_joints_and_expand_arm_ports() {
     assert_eq!(c.joints.len(), 3);
 }
 
+/// Seven joints on one board at 1 kHz do not fit the default 2 Mbaud link (63 % and 71 %
+/// of its two directions): the file is refused naming `link.baud` and the rate it needs;
+/// at that rate it loads.
+#[test]
+fn a_link_too_slow_for_its_boards_streams_is_refused() {
+    let mut doc: Value = toml::from_str(&shipped_text()).unwrap();
+    let joints = doc["joints"].as_array().unwrap().len();
+    let mut on_board = 0;
+    for i in 0..joints {
+        if doc["joints"][i].get("locked").and_then(Value::as_bool) == Some(true) {
+            continue;
+        }
+        set(&mut doc, &format!("joints[{i}].board"), Value::Integer(9));
+        on_board += 1;
+    }
+    assert_eq!(on_board, 7);
+    let err = Robot::from_toml_str(&toml::to_string(&doc).unwrap(), "bus.toml").unwrap_err();
+    let msg = err.to_string();
+    println!("{msg}");
+    assert!(
+        msg.starts_with("bus.toml: link.baud = 2000000: board 9 streams 7 joints"),
+        "{msg}"
+    );
+    assert!(msg.contains("needs at least 3000000 bit/s"), "{msg}");
+    set(&mut doc, "link.baud", Value::Integer(3_000_000));
+    Robot::from_toml_str(&toml::to_string(&doc).unwrap(), "bus.toml").expect("fits at 3 Mbaud");
+}
+
 #[test]
 fn bad_values_name_file_field_and_value() {
     use Value::{Float as F, Integer as I, String as S};
