@@ -17,6 +17,8 @@
 //! - [`report`]: the success-rate table (paper form, Wilson intervals) and its plots;
 //! - [`status`]: what `hpm status` prints;
 //! - [`setup`]: robot description → ports → connectors; [`task`]: task files;
+//! - [`wiring`]: how one command reaches its boards (`--rig`/ports flags, the links, the
+//!   in-process rig, the live view, Ctrl-C): what every `hpm` command opens;
 //! - [`timing`]: latency / lateness percentiles; [`wire`]: the protocol's frame budget;
 //! - [`error`]: what stops a job;
 //! - `rig` (feature `rig`, default): the in-process emulated rig as board connectors.
@@ -48,3 +50,4 @@ pub mod status;
 pub mod task;
 pub mod timing;
 pub mod wire;
+pub mod wiring;

@@ -214,6 +214,7 @@ fn mode_name(mode: Mode) -> &'static str {
         Mode::BilateralLeader => "BilateralLeader",
         Mode::Timeout => "Timeout",
         Mode::Fault => "Fault",
+        Mode::Homing => "Homing",
     }
 }
 

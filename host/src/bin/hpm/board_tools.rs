@@ -1,8 +1,6 @@
 //! `hpm calibrate`, `hpm home` and `hpm config get|set`: one board, one session, request and
 //! answer.
 
-use crate::wiring::{load_robot, locate};
-use crate::RigArgs;
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use host::calibration::{
@@ -11,6 +9,8 @@ use host::calibration::{
 };
 use host::link::{ArmSide, BoardSession, BoxIo, Connector};
 use host::setup::{board_ports, connectors, link_baud, parse_port_list, Placement};
+use host::wiring::RigArgs;
+use host::wiring::{load_robot, locate, RigSlot};
 use protocol::{CalibrationStatus, HomingStatus, SettingsOutcome};
 use std::time::Duration;
 
@@ -79,8 +79,7 @@ struct OneBoard {
     session: BoardSession<BoxIo>,
     config: protocol::BoardConfig,
     robot: robot::Robot,
-    #[cfg(feature = "rig")]
-    _rig: Option<host::rig::InProcessRig>,
+    _rig: RigSlot,
 }
 
 async fn open(args: &BoardArgs) -> Result<OneBoard> {
@@ -118,7 +117,7 @@ async fn open(args: &BoardArgs) -> Result<OneBoard> {
         }
     }
     #[cfg(feature = "rig")]
-    let mut rig = if ports.iter().any(|p| p.is_rig()) {
+    let rig = if ports.iter().any(|p| p.is_rig()) {
         // Real time, no operator, arms not held: the calibration must be free to turn the
         // rotor, as on a bench.
         let options = host::rig::RigOptions {
@@ -136,19 +135,12 @@ async fn open(args: &BoardArgs) -> Result<OneBoard> {
     } else {
         None
     };
+    #[cfg(feature = "rig")]
+    let mut rig = RigSlot::new(rig);
+    #[cfg(not(feature = "rig"))]
+    let mut rig = RigSlot::none();
     let mut conns = connectors(ports, link_baud(&robot, args.rig.baud), |arm, board| {
-        #[cfg(feature = "rig")]
-        {
-            match rig.as_mut() {
-                Some(r) => r.take(arm, board),
-                None => Err("no rig started".into()),
-            }
-        }
-        #[cfg(not(feature = "rig"))]
-        {
-            let _ = (arm, board);
-            Err("this hpm was built without the `rig` feature".to_string())
-        }
+        rig.take(arm, board)
     })?;
     let (_, id, config, mut connector): (_, u8, _, Connector) = conns.remove(0);
     let what = connector.describe();
@@ -163,7 +155,6 @@ async fn open(args: &BoardArgs) -> Result<OneBoard> {
         session,
         config,
         robot,
-        #[cfg(feature = "rig")]
         _rig: rig,
     })
 }

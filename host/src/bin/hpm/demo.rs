@@ -8,10 +8,10 @@
 use crate::eval::{eval, EvalJob};
 use crate::record::record;
 use crate::train::{train, train_config};
-use crate::RigArgs;
 use anyhow::{Context, Result};
 use clap::Args;
 use host::report::{markdown_table, plot_proportions, plot_rates, Cell, Table};
+use host::wiring::RigArgs;
 use learn::model::PlannerKind;
 use learn::train::Progress;
 use std::fmt::Write as _;

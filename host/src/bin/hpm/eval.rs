@@ -1,8 +1,8 @@
 //! `hpm eval`: closed-loop trials of a model on the emulated rig, with a JSON report.
 
-use crate::wiring::{load_robot, locate};
 use anyhow::{Context, Result};
 use host::state::ArmLayout;
+use host::wiring::{load_robot, locate};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 

@@ -4,10 +4,10 @@
 
 use crate::teleop::print_timing;
 use crate::terminal::Terminal;
-use crate::wiring::Setup;
-use crate::RigArgs;
 use anyhow::{Context, Result};
 use host::pair::Deadline;
+use host::wiring::RigArgs;
+use host::wiring::Setup;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 

@@ -3,13 +3,13 @@
 //! holding both arms until Enter when a person is at the terminal, then Stop.
 
 use crate::terminal::hold_until_released;
-use crate::wiring::Setup;
-use crate::RigArgs;
 use anyhow::{bail, Context, Result};
 use host::bench_moves::{self, Jog, TorqueTest};
 use host::bilateral::Bilateral;
 use host::link::ArmSide;
 use host::state::ArmLayout;
+use host::wiring::RigArgs;
+use host::wiring::Setup;
 use robot::description::Limits;
 use robot::Robot;
 use std::path::PathBuf;
@@ -41,7 +41,7 @@ pub(crate) const TORQUE_TEST_MAX_S: f64 = 1.0;
 /// The robot file, and which joint of which arm the flags name, with its limits: the joint
 /// must be active.
 fn joint(j: &JointArgs) -> Result<(Robot, ArmSide, usize, Limits)> {
-    let robot = crate::wiring::load_robot(&j.rig.robot)?;
+    let robot = host::wiring::load_robot(&j.rig.robot)?;
     let arm = match j.arm.as_str() {
         "leader" => ArmSide::Leader,
         _ => ArmSide::Follower,

@@ -7,8 +7,9 @@
 //! is an error naming the file's field. `hpm demo` and `hpm eval` always run on the rig.
 
 use anyhow::{Context, Result};
-use clap::{Args, Parser, Subcommand};
+use clap::{Parser, Subcommand};
 use host::wire;
+use host::wiring::RigArgs;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
@@ -27,7 +28,6 @@ mod status;
 mod teleop;
 mod terminal;
 mod train;
-mod wiring;
 
 #[cfg(feature = "rig")]
 use eval::eval;
@@ -42,52 +42,6 @@ use train::train;
 struct Cli {
     #[command(subcommand)]
     command: Cmd,
-}
-
-/// Where the boards are.
-#[derive(Args, Clone, Debug)]
-struct RigArgs {
-    /// Robot description file (joints, boards, ports, gains, limits, motors).
-    #[arg(long, default_value = "robots/crane-x7.toml")]
-    robot: PathBuf,
-    /// Run on the in-process emulated rig (hil-mock): every board of both arms is emulated,
-    /// whatever ports the robot file gives. Without it the boards are where the robot
-    /// file's ports or --leader-ports/--follower-ports say, and a board with no port is an
-    /// error.
-    #[arg(long, conflicts_with_all = ["leader_ports", "follower_ports", "lockstep"])]
-    rig: bool,
-    /// Leader ports, one per board in board-id order (comma-separated): serial devices,
-    /// ptys, `tcp:HOST:PORT`, or `rig`. Default: the robot file's ports.
-    #[arg(long)]
-    leader_ports: Option<String>,
-    /// Follower ports, as `--leader-ports`.
-    #[arg(long)]
-    follower_ports: Option<String>,
-    /// Serial baud rate, bit/s (default: the robot file's `[link] baud`).
-    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
-    baud: Option<u32>,
-    /// In-process rig: seed of everything random.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
-    /// In-process rig: run in real time instead of lockstep virtual time.
-    #[arg(long)]
-    realtime: bool,
-    /// In-process rig: skip the 20 kHz FOC emulation (much faster; the current loop is
-    /// then not what runs).
-    #[arg(long)]
-    ideal_current_loop: bool,
-    /// In-process rig, reached through ptys (serial devices, as the `hil-mock` binary
-    /// offers them) instead of in-process streams; implies --rig.
-    #[arg(long, conflicts_with_all = ["leader_ports", "follower_ports", "lockstep"])]
-    ptys: bool,
-    /// In-process rig: link faults, e.g. `corrupt=1e-5,drop=0.001,reset=follower:3@2s`.
-    #[arg(long)]
-    faults: Option<String>,
-    /// The boards behind `--leader-ports`/`--follower-ports` are a lockstep rig (`hil-mock
-    /// --lockstep`): judge them in its virtual time — a silent board is a rig waiting for
-    /// us, a closed port is a rig gone — instead of by wall-clock silence.
-    #[arg(long)]
-    lockstep: bool,
 }
 
 #[derive(Subcommand)]
@@ -424,7 +378,7 @@ fn protocol_info(robot: &Path, joints: usize, rate_hz: f64, baud: Option<u32>) -
     // The robot file is read only for its default baud.
     let baud = match baud {
         Some(b) => b,
-        None => wiring::load_robot(robot)?.link.baud,
+        None => host::wiring::load_robot(robot)?.link.baud,
     };
     println!("protocol version {}", protocol::PROTOCOL_VERSION);
     println!("schema hash      {:#018x}", protocol::SCHEMA_HASH);

@@ -2,9 +2,9 @@
 //! it — a Hello to the broadcast id, answered by any board — with its id, firmware, protocol
 //! and schema, and whether this host can talk to it.
 
-use crate::wiring::load_robot;
 use anyhow::Result;
 use host::link::{BoardSession, Connector};
+use host::wiring::load_robot;
 use protocol::{HelloAck, PROTOCOL_VERSION, SCHEMA_HASH};
 use std::path::Path;
 use std::time::Duration;

@@ -9,13 +9,13 @@
 //! end of the session, until Enter.
 
 use crate::terminal::{hold_for_enter, Terminal};
-use crate::wiring::{ctrl_c_flag, load_robot, locate, LiveSlot, RigSlot, Setup};
-use crate::RigArgs;
 use anyhow::{Context, Result};
 use host::bilateral::{Bilateral, EngageOptions};
 use host::record::{Ending, OperatorKey, Verdict};
 use host::state::ArmLayout;
 use host::task::TaskInfo;
+use host::wiring::RigArgs;
+use host::wiring::{ctrl_c_flag, load_robot, locate, LiveSlot, RigSlot, Setup};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::net::SocketAddr;
 use std::path::PathBuf;

@@ -8,8 +8,6 @@
 //! default) it runs in the host cycle, so a run is reproducible from its seed.
 
 use crate::teleop::{print_run_end, print_timing};
-use crate::wiring::{ctrl_c_flag, locate, Setup};
-use crate::RigArgs;
 use anyhow::{Context, Result};
 use clap::Args;
 use host::bilateral::EngageOptions;
@@ -19,6 +17,8 @@ use host::execute::Executor;
 use host::reference_limit::ReferenceLimit;
 use host::state::ArmLayout;
 use host::task::TaskInfo;
+use host::wiring::RigArgs;
+use host::wiring::{ctrl_c_flag, locate, Setup};
 use learn::kernels::Precision;
 use learn::model::{Expectation, Model, PlannerKind};
 use learn::planner::SamplingConfig;

@@ -1,10 +1,10 @@
 //! `hpm status` (each board as found, and its loop timing) and `hpm bench-link`.
 
 use crate::teleop::print_timing;
-use crate::wiring::Setup;
-use crate::RigArgs;
 use anyhow::{bail, Context, Result};
 use host::bilateral::EngageOptions;
+use host::wiring::RigArgs;
+use host::wiring::Setup;
 use indicatif::ProgressBar;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};

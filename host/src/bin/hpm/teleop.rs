@@ -3,11 +3,11 @@
 //! moves the arms prints.
 
 use crate::terminal::hold_until_released;
-use crate::wiring::{ctrl_c_flag, locate, LiveSlot, RigSlot, Setup};
-use crate::RigArgs;
 use anyhow::{Context, Result};
 use host::pair::PairLinks;
 use host::task::TaskInfo;
+use host::wiring::RigArgs;
+use host::wiring::{ctrl_c_flag, locate, LiveSlot, RigSlot, Setup};
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
