@@ -7,7 +7,9 @@
 //! - [`coupling`]: the bilateral relay with gravity compensation and the safe start;
 //! - [`bilateral`]: teleoperation on live links (arm, align, relay, hold, stop);
 //! - [`bench_moves`]: one joint moved at the bench (a jog, a torque test), the rest holding;
-//! - [`record`]: recording episodes into a LeRobotDataset v3 folder;
+//! - [`record`]: recording episodes into a LeRobotDataset v3 folder; [`recording`]: a
+//!   recording session (episode after episode, the operator's keys, holds between them);
+//!   [`terminal`]: the operator's keys and answers, and holding the arms until Enter;
 //! - `live` (feature `foxglove`): a live view of the pair in Foxglove over its WebSocket;
 //! - [`execute`]: a trained planner in place of the leader arm (autonomous execution), in
 //!   the host cycle or on its own thread ([`planner_thread`]), its prediction reached over
@@ -40,6 +42,7 @@ pub mod pair;
 pub mod planner_thread;
 pub mod plot;
 pub mod record;
+pub mod recording;
 pub mod reference_limit;
 pub mod report;
 #[cfg(feature = "rig")]
@@ -48,6 +51,7 @@ pub mod setup;
 pub mod state;
 pub mod status;
 pub mod task;
+pub mod terminal;
 pub mod timing;
 pub mod wire;
 pub mod wiring;

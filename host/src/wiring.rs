@@ -64,6 +64,26 @@ pub struct RigArgs {
     pub lockstep: bool,
 }
 
+impl RigArgs {
+    /// The in-process rig (lockstep, full electrical unless `ideal_current_loop`) for the
+    /// robot file `robot`, seeded with `seed`: what `hpm demo` records on, and tests open.
+    pub fn on_the_rig(robot: PathBuf, seed: u64, ideal_current_loop: bool) -> RigArgs {
+        RigArgs {
+            robot,
+            rig: true,
+            leader_ports: None,
+            follower_ports: None,
+            baud: None,
+            seed,
+            realtime: false,
+            ideal_current_loop,
+            ptys: false,
+            faults: None,
+            lockstep: false,
+        }
+    }
+}
+
 /// A path as given, or else relative to the workspace this binary was built from.
 pub fn locate(path: &Path) -> PathBuf {
     if path.exists() || path.is_absolute() {

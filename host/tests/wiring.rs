@@ -26,10 +26,7 @@ fn args() -> RigArgs {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn setup_on_the_rig_reaches_every_board_of_both_arms() {
-    let rig = RigArgs {
-        rig: true,
-        ..args()
-    };
+    let rig = RigArgs::on_the_rig(PathBuf::from("robots/crane-x7.toml"), 1, true);
     let mut setup = Setup::open(&rig, Path::new(TASK), 7).await.expect("opens");
     setup.wait_ready().await.expect("every board answers");
     let boards = setup.robot.boards().len();

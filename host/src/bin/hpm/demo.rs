@@ -198,19 +198,8 @@ pub async fn run(args: DemoArgs) -> Result<()> {
             continue;
         }
         println!("[1/4] recording {missing} demonstration(s) of {task}");
-        let rig = RigArgs {
-            robot: args.robot.clone(),
-            rig: true,
-            leader_ports: None,
-            follower_ports: None,
-            baud: None,
-            seed: args.seed.wrapping_mul(1000).wrapping_add(100 * k as u64),
-            realtime: false,
-            ideal_current_loop: args.ideal_current_loop,
-            ptys: false,
-            faults: None,
-            lockstep: false,
-        };
+        let seed = args.seed.wrapping_mul(1000).wrapping_add(100 * k as u64);
+        let rig = RigArgs::on_the_rig(args.robot.clone(), seed, args.ideal_current_loop);
         record(
             rig,
             PathBuf::from(format!("tasks/{task}.toml")),

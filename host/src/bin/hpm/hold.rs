@@ -3,9 +3,9 @@
 //! each arm drifted.
 
 use crate::teleop::print_timing;
-use crate::terminal::Terminal;
 use anyhow::{Context, Result};
 use host::pair::Deadline;
+use host::terminal::Terminal;
 use host::wiring::RigArgs;
 use host::wiring::Setup;
 use std::path::PathBuf;

@@ -2,12 +2,12 @@
 //! holding; checked against the robot file's limits before anything is energised. Both end
 //! holding both arms until Enter when a person is at the terminal, then Stop.
 
-use crate::terminal::hold_until_released;
 use anyhow::{bail, Context, Result};
 use host::bench_moves::{self, Jog, TorqueTest};
 use host::bilateral::Bilateral;
 use host::link::ArmSide;
 use host::state::ArmLayout;
+use host::terminal::hold_until_released;
 use host::wiring::RigArgs;
 use host::wiring::Setup;
 use robot::description::Limits;

@@ -26,7 +26,6 @@ mod record;
 mod run_model;
 mod status;
 mod teleop;
-mod terminal;
 mod train;
 
 #[cfg(feature = "rig")]

@@ -194,7 +194,7 @@ async fn drive(
         ticks += 1;
     };
     if result.is_ok() {
-        crate::terminal::hold_until_released(&mut exec.links, &mut exec.coupling).await;
+        host::terminal::hold_until_released(&mut exec.links, &mut exec.coupling).await;
     }
     let stopped = exec.disengage(Duration::from_secs(1)).await;
     print_timing(&exec.links);

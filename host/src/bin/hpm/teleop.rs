@@ -2,10 +2,10 @@
 //! the terminal, both arms hold until Enter), and the end-of-run summaries every command that
 //! moves the arms prints.
 
-use crate::terminal::hold_until_released;
 use anyhow::{Context, Result};
 use host::pair::PairLinks;
 use host::task::TaskInfo;
+use host::terminal::hold_until_released;
 use host::wiring::RigArgs;
 use host::wiring::{ctrl_c_flag, locate, LiveSlot, RigSlot, Setup};
 use std::net::SocketAddr;

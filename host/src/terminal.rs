@@ -1,25 +1,27 @@
 //! The operator's terminal: lines typed on stdin as keys and answers, and holding both arms
 //! until the operator answers.
 
+use crate::coupling::Coupling;
+use crate::pair::PairLinks;
+use crate::record::OperatorKey;
 use anyhow::{Context, Result};
-use host::coupling::Coupling;
-use host::pair::PairLinks;
-use host::record::OperatorKey;
 use indicatif::ProgressBar;
 use std::io::{BufRead, IsTerminal};
 use tokio::sync::mpsc;
 
 /// Lines typed on stdin, read on a thread of their own (the terminal stays in line mode, so
 /// Ctrl-C stays a signal); `None` once at the end of input.
-pub(crate) struct Terminal {
+pub struct Terminal {
     lines: mpsc::UnboundedReceiver<Option<String>>,
-    pub(crate) closed: bool,
+    /// The input has ended (nobody can answer any more).
+    pub closed: bool,
     /// Whether a person is typing (stdin is a terminal): then the keys are shown.
-    pub(crate) attended: bool,
+    pub attended: bool,
 }
 
 impl Terminal {
-    pub(crate) fn start() -> Terminal {
+    /// The operator's stdin: a thread reads its lines; `attended` if it is a terminal.
+    pub fn start() -> Terminal {
         let (tx, lines) = mpsc::unbounded_channel();
         let attended = std::io::stdin().is_terminal();
         // A blocking read that outlives the session is harmless: the process exits past it.
@@ -39,8 +41,21 @@ impl Terminal {
         }
     }
 
+    /// Lines from `lines` instead of stdin (`None` ends the input), as if a person
+    /// (`attended`) or a script typed them: what tests drive a session with.
+    pub fn from_channel(
+        lines: mpsc::UnboundedReceiver<Option<String>>,
+        attended: bool,
+    ) -> Terminal {
+        Terminal {
+            lines,
+            closed: false,
+            attended,
+        }
+    }
+
     /// A key typed since the last call, without waiting.
-    pub(crate) fn key(&mut self) -> Option<OperatorKey> {
+    pub fn key(&mut self) -> Option<OperatorKey> {
         while let Ok(line) = self.lines.try_recv() {
             match line {
                 Some(l) => {
@@ -56,7 +71,7 @@ impl Terminal {
 
     /// Forgets what a person typed before now (keys meant for an earlier prompt); keys
     /// piped in by a script are all kept, in order.
-    pub(crate) fn drain(&mut self) {
+    pub fn drain(&mut self) {
         if !self.attended {
             return;
         }
@@ -68,7 +83,7 @@ impl Terminal {
     }
 
     /// The next line; `None` at the end of input or on Ctrl-C.
-    pub(crate) async fn line(&mut self) -> Option<String> {
+    pub async fn line(&mut self) -> Option<String> {
         if self.closed {
             return None;
         }
@@ -87,7 +102,7 @@ impl Terminal {
 
 /// Holds both arms until the operator answers `prompt` with Enter; false if they typed `q`
 /// or pressed Ctrl-C. With the input closed (nobody to answer) it neither holds nor waits.
-pub(crate) async fn hold_for_enter(
+pub async fn hold_for_enter(
     links: &mut PairLinks,
     coupling: &mut Coupling,
     term: &mut Terminal,
@@ -99,7 +114,7 @@ pub(crate) async fn hold_for_enter(
         return Ok(true);
     }
     bar.suspend(|| println!("{prompt}"));
-    let (answer, hold) = host::bilateral::hold_until(links, coupling, term.line(), |_| false)
+    let (answer, hold) = crate::bilateral::hold_until(links, coupling, term.line(), |_| false)
         .await
         .context("holding both arms")?;
     let answer = answer.flatten();
@@ -118,12 +133,20 @@ pub(crate) async fn hold_for_enter(
 
 /// The end of a command that moved the arms, at the bench: with a person at the terminal,
 /// both arms hold until Enter (or Ctrl-C); without one, nothing (the caller stops them).
-pub(crate) async fn hold_until_released(links: &mut PairLinks, coupling: &mut Coupling) {
-    let mut term = Terminal::start();
+pub async fn hold_until_released(links: &mut PairLinks, coupling: &mut Coupling) {
+    hold_until_released_on(links, coupling, &mut Terminal::start()).await
+}
+
+/// [`hold_until_released`] with the operator at `term`.
+pub async fn hold_until_released_on(
+    links: &mut PairLinks,
+    coupling: &mut Coupling,
+    term: &mut Terminal,
+) {
     if term.attended {
         let prompt = "both arms holding; press Enter (or Ctrl-C) to power them off";
         let bar = ProgressBar::hidden();
-        if let Err(e) = hold_for_enter(links, coupling, &mut term, prompt, &bar).await {
+        if let Err(e) = hold_for_enter(links, coupling, term, prompt, &bar).await {
             tracing::warn!("{e:#}");
         }
     }
