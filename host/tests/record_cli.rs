@@ -58,3 +58,57 @@ fn piped_keys_discard_redo_and_quit() {
         "the rig's detector labels it"
     );
 }
+
+/// Ctrl-C (SIGINT) in the middle of the second episode: the first stays as it was, the
+/// second ends there and is kept with the rig's label, nothing after it is recorded, and
+/// `hpm record` exits cleanly.
+#[test]
+fn ctrl_c_mid_episode_keeps_what_was_recorded() {
+    use std::io::{BufRead, BufReader};
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("demos");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_hpm"))
+        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
+        .args(["record", "--rig", "--ideal-current-loop"])
+        .args(["--task", "tasks/pick-place-right-to-left.toml"])
+        .args(["--episodes", "3", "--duration", "30", "--out"])
+        .arg(&out)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run hpm record");
+    // Keep stdin open and silent (a script that types nothing).
+    let _stdin = child.stdin.take();
+    let stdout = child.stdout.take().expect("stdout");
+    let mut lines = BufReader::new(stdout).lines();
+    let mut text = String::new();
+    for line in lines.by_ref() {
+        let line = line.expect("stdout line");
+        text.push_str(&line);
+        text.push('\n');
+        if line.starts_with("episode 0 committed") {
+            break;
+        }
+    }
+    // Well inside the second episode's 30 s (the rig runs it in a few s of wall time).
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let status = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .expect("kill -INT");
+    assert!(status.success());
+    for line in lines {
+        text.push_str(&line.expect("stdout line"));
+        text.push('\n');
+    }
+    let output = child.wait_with_output().expect("hpm record");
+    println!("{text}{}", String::from_utf8_lossy(&output.stderr));
+    assert!(output.status.success(), "exit {:?}", output.status);
+    let ds = dataset::Dataset::open(&out).expect("open the dataset");
+    let eps = ds.episodes();
+    assert_eq!(eps.len(), 2, "{eps:?}");
+    assert_eq!(eps[0].length, 30_000);
+    assert!(eps[1].length > 0 && eps[1].length < 30_000, "{eps:?}");
+    assert_ne!(eps[1].outcome, "unlabelled", "the rig's detector labels it");
+}
