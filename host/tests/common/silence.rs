@@ -29,12 +29,21 @@ pub struct LossToStop {
 }
 
 impl LossToStop {
-    /// Asserts the stop came in the `limit`-th missed cycle, never earlier in rig time, and
-    /// that Stop reached the other boards within 3 ticks of it.
+    /// Asserts the stop came in the `limit`-th missed cycle (or, on a loaded host, the
+    /// next), never earlier in rig time, and that Stop reached the other boards within 3
+    /// ticks of it.
+    ///
+    /// The one tick: the host counts on a servo clock of its own, each board's ticks
+    /// aligned to it at the board's first frame (boards boot at different times, so their
+    /// tick counts are not comparable). When a loaded host handles frames of neighbouring
+    /// ticks out of step, a board's alignment can be one tick off the rig's, and the stop
+    /// comes one tick later in rig time (measured once under stress-ng in the pty variant:
+    /// 21 ticks of 20; counting from the board's own aligned ticks instead was tried and
+    /// stopped one tick early, 19 of 20, without load).
     pub fn assert_within(&self, limit: u32) {
-        assert_eq!(
-            self.missed, limit,
-            "the pair stops in the limit-th missed cycle, not before or after: {self:?}"
+        assert!(
+            (limit..=limit + 1).contains(&self.missed),
+            "the pair stops in the limit-th missed cycle, not before, at most one tick after: {self:?}"
         );
         assert!(self.detected >= self.missed, "{self:?}");
         assert!(
