@@ -26,6 +26,11 @@
 //! Configure and SetSettings are refused, and Stop or AbortCalibration ask the board to abort
 //! it ([`Controller::calibration_abort_requested`]). Stored settings that were refused at boot
 //! ([`SettingsLoad::Refused`]) make Arm refused until valid settings are set.
+//!
+//! Homing: Home is checked here and started at the next servo tick with fresh angles; the
+//! board reports Mode::Homing, runs the search ([`crate::homing`]) on one joint while the
+//! others hold, needs no commands meanwhile, and Stops when it ends (Stop aborts it). The
+//! whole motor turns it finds are kept per joint until the next boot, across Configure.
 
 use crate::bilateral::{Side, SideState};
 use crate::config::{validate, BoardLimits, BOARD_LEVEL};

@@ -3,8 +3,8 @@
 //! A motor-side incremental encoder gives the rotor angle within a turn (absolute once its
 //! index has passed) and the current loop counts whole turns from power-up, so a geared
 //! joint's angle is right only up to whole motor turns: `2π / gear_ratio` at the joint. The
-//! search ([`HomingSearch`], one per joint, stepped every servo tick by the controller while
-//! the board is in Mode::Homing) finds out which turn it is:
+//! search ([`HomingSearch`]: one joint at a time, stepped every servo tick by the controller
+//! while the board is in Mode::Homing, its other joints holding) finds out which turn it is:
 //!
 //! 1. a reference moves from the joint's angle at `velocity` towards `direction`, never more
 //!    than [`HomingSearch::lead`] ahead of the measured angle, and the joint follows it with
