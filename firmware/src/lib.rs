@@ -8,7 +8,7 @@
 //!   (Clarke/Park, PI, SVPWM), [`current_loop`];
 //! - the **servo** (1 kHz, [`Controller`]): [`velocity`] (pseudo-differentiation),
 //!   [`observer`] (DOB, RFOB), [`bilateral`] (4-channel law), [`servo`] (per-joint law by
-//!   mode), [`reference`] (held / interpolated commands), [`modes`], [`watchdog`],
+//!   mode), [`reference`](mod@reference) (held / interpolated commands), [`modes`], [`watchdog`],
 //!   [`faults`], [`config`] (Configure validation), [`link`], [`telemetry`], [`timing`],
 //!   [`joint_units`] (motor ↔ joint conversions), [`float`] (no_std float helpers),
 //!   [`homing`] (the joint angle behind the gear by a hard-stop search);
