@@ -611,16 +611,17 @@ impl Controller {
             if self.timer.take_new_overrun() {
                 self.latch_fault(FaultCode::InterruptOverrun, BOARD_LEVEL);
             }
+            // Homing finds the angle: the joint limits cannot be judged yet.
+            let position_known = self.mode != Mode::Homing;
             for i in 0..self.joint_count {
                 let Some(servo) = &self.joints[i] else {
                     continue;
                 };
                 let cfg = servo.config();
                 let fb = feedback_of(i);
-                let homing = self.mode == Mode::Homing;
                 let fault = measurement_fault(fb, &cfg.limits, &self.settings.bus).or_else(|| {
                     let s = servo.state();
-                    motion_fault(s.position, s.velocity, &cfg.limits, !homing)
+                    motion_fault(s.position, s.velocity, &cfg.limits, position_known)
                 });
                 if let Some(code) = fault {
                     self.latch_fault(code, i as u8);

@@ -6,25 +6,28 @@
 use std::io::Write;
 use std::process::{Command, Stdio};
 
-#[test]
-fn piped_keys_discard_redo_and_quit() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let out = dir.path().join("demos");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_hpm"))
+/// `hpm record --rig` of 3 episodes of up to `duration` s of the right-to-left task into
+/// `out`, with `extra` flags, its stdin, stdout and stderr piped.
+fn record_on_the_rig(extra: &[&str], duration: &str, out: &std::path::Path) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_hpm"))
         .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
-        .args([
-            "record",
-            "--rig",
-            "--task",
-            "tasks/pick-place-right-to-left.toml",
-        ])
-        .args(["--episodes", "3", "--duration", "2", "--out"])
-        .arg(&out)
+        .args(["record", "--rig"])
+        .args(extra)
+        .args(["--task", "tasks/pick-place-right-to-left.toml"])
+        .args(["--episodes", "3", "--duration", duration, "--out"])
+        .arg(out)
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
-        .expect("run hpm record");
+        .expect("run hpm record")
+}
+
+#[test]
+fn piped_keys_discard_redo_and_quit() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("demos");
+    let mut child = record_on_the_rig(&[], "2", &out);
     // Both keys are read before the first frame (the rig takes longer to start): the first
     // ends the first episode at its first frame, the second the episode recorded again.
     child
@@ -67,17 +70,7 @@ fn ctrl_c_mid_episode_keeps_what_was_recorded() {
     use std::io::{BufRead, BufReader};
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path().join("demos");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_hpm"))
-        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
-        .args(["record", "--rig", "--ideal-current-loop"])
-        .args(["--task", "tasks/pick-place-right-to-left.toml"])
-        .args(["--episodes", "3", "--duration", "30", "--out"])
-        .arg(&out)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("run hpm record");
+    let mut child = record_on_the_rig(&["--ideal-current-loop"], "30", &out);
     // Keep stdin open and silent (a script that types nothing).
     let _stdin = child.stdin.take();
     let stdout = child.stdout.take().expect("stdout");

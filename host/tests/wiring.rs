@@ -44,15 +44,21 @@ async fn setup_on_the_rig_reaches_every_board_of_both_arms() {
     links.shutdown().await;
 }
 
+/// Why `Setup::open` refuses `args` (it must), as printed.
+async fn refusal(args: &RigArgs, what: &str) -> String {
+    let err = Setup::open(args, Path::new(TASK), 1)
+        .await
+        .err()
+        .unwrap_or_else(|| panic!("{what}: opened"));
+    let msg = format!("{err:#}");
+    println!("{msg}");
+    msg
+}
+
 #[tokio::test]
 async fn setup_refuses_what_cannot_be_wired() {
     // The shipped robot file gives no ports: without --rig nothing says where the boards are.
-    let err = Setup::open(&args(), Path::new(TASK), 1)
-        .await
-        .err()
-        .expect("no ports, no rig");
-    let msg = format!("{err:#}");
-    println!("{msg}");
+    let msg = refusal(&args(), "no ports, no rig").await;
     assert!(
         msg.contains("joints[0].port is not set") && msg.contains("--rig"),
         "{msg}"
@@ -68,12 +74,7 @@ async fn setup_refuses_what_cannot_be_wired() {
         follower_ports: ports("follower", 7),
         ..args()
     };
-    let err = Setup::open(&short, Path::new(TASK), 1)
-        .await
-        .err()
-        .expect("6 ports for 7 boards");
-    let msg = format!("{err:#}");
-    println!("{msg}");
+    let msg = refusal(&short, "6 ports for 7 boards").await;
     assert!(
         msg.contains("--leader-ports: 6 ports given") && msg.contains("7 boards"),
         "{msg}"
@@ -86,12 +87,7 @@ async fn setup_refuses_what_cannot_be_wired() {
         realtime: true,
         ..args()
     };
-    let err = Setup::open(&on_ports, Path::new(TASK), 1)
-        .await
-        .err()
-        .expect("--realtime off the rig");
-    let msg = format!("{err:#}");
-    println!("{msg}");
+    let msg = refusal(&on_ports, "--realtime off the rig").await;
     assert!(
         msg.contains("--realtime is an option of the in-process emulated rig"),
         "{msg}"

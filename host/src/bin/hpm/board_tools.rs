@@ -232,39 +232,46 @@ async fn stop_and_configure(b: &mut OneBoard, args: &BoardArgs) -> Result<()> {
 pub(crate) async fn home(args: BoardArgs, joint: Option<String>, limit_s: f64) -> Result<()> {
     let mut b = open(&args).await?;
     let file = args.rig.robot.display().to_string();
-    let requests: Vec<_> = b
-        .robot
+    let robot = &b.robot;
+    let on_board: Vec<usize> = robot
+        .boards()
+        .into_iter()
+        .filter(|x| x.id == args.board)
+        .flat_map(|x| x.joints)
+        .collect();
+    let listed = || {
+        let names: Vec<String> = on_board
+            .iter()
+            .map(|&i| format!("joints[{i}] ({})", robot.joints[i].name))
+            .collect();
+        names.join(", ")
+    };
+    if let Some(n) = &joint {
+        if !on_board.iter().any(|&i| &robot.joints[i].name == n) {
+            bail!(
+                "--joint {n}: board {} of {file} drives {}",
+                args.board,
+                listed()
+            );
+        }
+    }
+    let requests: Vec<_> = robot
         .homing_requests()
         .into_iter()
         .filter(|h| h.board == args.board)
         .filter(|h| {
             joint
                 .as_ref()
-                .is_none_or(|n| &b.robot.joints[h.joint].name == n)
+                .is_none_or(|n| &robot.joints[h.joint].name == n)
         })
         .collect();
     if requests.is_empty() {
-        let on_board: Vec<String> = b
-            .robot
-            .boards()
-            .into_iter()
-            .filter(|x| x.id == args.board)
-            .flat_map(|x| x.joints)
-            .map(|i| format!("joints[{i}] ({})", b.robot.joints[i].name))
-            .collect();
-        match &joint {
-            Some(n) if !on_board.iter().any(|j| j.contains(&format!("({n})"))) => bail!(
-                "--joint {n}: board {} of {file} drives {}",
-                args.board,
-                on_board.join(", ")
-            ),
-            _ => bail!(
-                "{file}: no joint of board {} has a `homing` section ({} need one: \
-                 homing = {{ direction, velocity, torque, stop_position }}, see docs/flashing.md)",
-                args.board,
-                on_board.join(", ")
-            ),
-        }
+        bail!(
+            "{file}: no joint of board {} has a `homing` section ({} need one: \
+             homing = {{ direction, velocity, torque, stop_position }}, see docs/flashing.md)",
+            args.board,
+            listed()
+        );
     }
     stop_and_configure(&mut b, &args).await?;
     let mut failed = Vec::new();
