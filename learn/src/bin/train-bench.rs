@@ -5,7 +5,9 @@
 //! shape: 16 whole-episode windows of 400 model steps, 21 state channels, horizon 4, the state
 //! read every 32 steps and fed back in between, on random weights and inputs. Both are also
 //! checked to give the same loss (within 0.1 %). The learning-based loss is also timed on every
-//! 4th step, as the quick preset scores it (`proportion_stride`; the burn column is every step).
+//! 4th step (`proportion_stride`; the burn column is every step). Each bptt batch is also timed split
+//! into two chunks of windows on two threads (`batch_chunks` 2, [`bptt::chunked_loss`]), whose
+//! loss must agree with the whole batch's within 1e-5.
 //!
 //! Run: `cargo run --release -p hpm-learn --bin train-bench [-- --reps N]` (median of N
 //! batches, 5 by default; the paper-size learning-based batch under burn takes seconds).
@@ -14,7 +16,7 @@ use burn::tensor::Device;
 use learn::bench::{cpu_model, median_p99};
 use learn::kernels::Activation;
 use learn::synthetic::RandomWeights;
-use learn::train::bptt::{self, Batch, FlatLstm, PrimitiveBank, RunSpec, Steps, Tape};
+use learn::train::bptt::{self, Batch, FlatLstm, PrimitiveBank, RunSpec, Steps, Tapes};
 use learn::train::nets::{to_vec, Init, LstmNet, MlpNet};
 use learn::train::reference;
 use std::time::Instant;
@@ -88,12 +90,12 @@ fn main() {
     };
     println!(
         "upper-LSTM training batch ({WINDOWS} windows × {STEPS} steps, {DIM} channels, horizon \
-         {HORIZON}), one thread, median of {reps}, on {}",
+         {HORIZON}), one thread unless chunked, median of {reps}, on {}",
         cpu_model()
     );
     println!(
-        "{:<6} {:<22} {:>10} {:>10} {:>9} {:>14}",
-        "size", "network", "burn ms", "bptt ms", "speed-up", "bptt steps/s"
+        "{:<6} {:<22} {:>10} {:>10} {:>9} {:>12} {:>9} {:>14}",
+        "size", "network", "burn ms", "bptt ms", "speed-up", "2 chunks ms", "gain", "steps/s then"
     );
     let device = Device::flex().autodiff();
     for size in &sizes {
@@ -122,41 +124,51 @@ fn main() {
             let flat = FlatLstm::from_net(&net).expect("flat weights");
             let bank =
                 learning.then(|| PrimitiveBank::new(&prims, Activation::Relu).expect("bank"));
-            let mut tape = Tape::default();
             let mut grad = vec![0.0; flat.params.len()];
-            let (bptt_ms, bptt_loss) = median_ms(reps, || {
-                let bank = bank.as_ref().map(|b| (b, Steps::ALL));
-                bptt::loss(&flat, &spec, bank, &batch, &mut tape, Some(&mut grad))
-            });
+            // One batch's loss and gradient on `steps`, whole and in two chunks on two threads.
+            let mut time = |steps: Steps| {
+                let bank = bank.as_ref().map(|b| (b, steps));
+                [1, 2].map(|chunks| {
+                    let mut tapes = Tapes::new(chunks);
+                    median_ms(reps, || {
+                        bptt::chunked_loss(&flat, &spec, bank, &batch, &mut tapes, Some(&mut grad))
+                    })
+                })
+            };
+            let [(bptt_ms, bptt_loss), (halves_ms, halves_loss)] = time(Steps::ALL);
             // Random weights fed back on themselves for 32 steps amplify rounding: a loose check.
             assert!(
                 (bptt_loss - burn_loss).abs() <= 1e-3 * burn_loss.abs().max(1e-3),
                 "{}: loss {bptt_loss} against burn's {burn_loss}",
                 size.name
             );
-            let row = |network: &str, ms: f64| {
+            assert!(
+                (halves_loss - bptt_loss).abs() <= 1e-5 * bptt_loss.abs(),
+                "{}: loss in two chunks {halves_loss} against {bptt_loss}",
+                size.name
+            );
+            let row = |network: &str, ms: f64, halves_ms: f64| {
                 println!(
-                    "{:<6} {:<22} {:>10.1} {:>10.1} {:>8.1}× {:>14.0}",
+                    "{:<6} {:<22} {:>10.1} {:>10.1} {:>8.1}× {:>12.1} {:>8.2}× {:>14.0}",
                     size.name,
                     network,
                     burn_ms,
                     ms,
                     burn_ms / ms,
-                    (rows as f64) / (ms / 1e3),
+                    halves_ms,
+                    ms / halves_ms,
+                    (rows as f64) / (halves_ms / 1e3),
                 );
             };
-            row(if learning { "learning-based" } else { "upper" }, bptt_ms);
-            if let Some(bank) = &bank {
-                // The quick preset's proportion loss on every 4th step (`proportion_stride`).
-                let steps = Steps {
+            let name = if learning { "learning-based" } else { "upper" };
+            row(name, bptt_ms, halves_ms);
+            if bank.is_some() {
+                // The proportion loss on every 4th step (`proportion_stride`).
+                let [(ms, _), (halves_ms, _)] = time(Steps {
                     stride: 4,
                     offset: 1,
-                };
-                let (ms, _) = median_ms(reps, || {
-                    let bank = Some((bank, steps));
-                    bptt::loss(&flat, &spec, bank, &batch, &mut tape, Some(&mut grad))
                 });
-                row("learning-based, 1 in 4", ms);
+                row("learning-based, 1 in 4", ms, halves_ms);
             }
         }
     }

@@ -476,6 +476,117 @@ pub fn loss(
     total
 }
 
+/// The tapes of a batch split into chunks of its windows ([`chunked_loss`]): each chunk's
+/// [`Tape`] and gradient, kept between batches.
+#[derive(Debug, Default)]
+pub struct Tapes(Vec<(Tape, Vec<f32>)>);
+
+impl Tapes {
+    /// Tapes for `chunks` chunks (at least one).
+    pub fn new(chunks: usize) -> Self {
+        Self((0..chunks.max(1)).map(|_| Default::default()).collect())
+    }
+
+    /// The number of chunks a batch is split into.
+    pub fn chunks(&self) -> usize {
+        self.0.len()
+    }
+}
+
+/// [`loss`] with the batch's windows split into `tapes.chunks()` chunks of near-equal size,
+/// each run on its own thread (the first on this one), and the chunks' losses and gradients
+/// averaged by their window counts, in chunk order: the result depends on the number of
+/// chunks, never on the number of cores. With one chunk it is [`loss`] itself.
+///
+/// Each loss is a mean over its rows, so the weighted average is the whole batch's loss up to
+/// rounding.
+pub fn chunked_loss(
+    net: &FlatLstm,
+    run: &RunSpec,
+    bank: Option<(&PrimitiveBank, Steps)>,
+    batch: &Batch<'_>,
+    tapes: &mut Tapes,
+    grad: Option<&mut [f32]>,
+) -> f64 {
+    let (b, s, d, nd) = (batch.windows, batch.steps, run.dim, run.dim * run.horizon);
+    let chunks = tapes.0.len();
+    if chunks == 1 {
+        return loss(net, run, bank, batch, &mut tapes.0[0].0, grad);
+    }
+    let want_grad = grad.is_some();
+    let part = |c: usize| {
+        let (w0, w1) = (c * b / chunks, (c + 1) * b / chunks);
+        /// Windows `w0..w1` of `v` (`width` values each); an unused, empty `v` stays empty.
+        fn cut(v: &[f32], w0: usize, w1: usize, width: usize) -> &[f32] {
+            if v.is_empty() {
+                v
+            } else {
+                &v[w0 * width..w1 * width]
+            }
+        }
+        (
+            w1 - w0,
+            Batch {
+                x: cut(batch.x, w0, w1, s * d),
+                yf: cut(batch.yf, w0, w1, s * nd),
+                yl: cut(batch.yl, w0, w1, s * d),
+                windows: w1 - w0,
+                steps: s,
+            },
+        )
+    };
+    let run_one = |c: usize, (tape, g): &mut (Tape, Vec<f32>)| -> (usize, f64) {
+        let (windows, sub) = part(c);
+        if windows == 0 {
+            return (0, 0.0);
+        }
+        if want_grad {
+            g.resize(net.params.len(), 0.0);
+        }
+        let value = loss(
+            net,
+            run,
+            bank,
+            &sub,
+            tape,
+            want_grad.then_some(g.as_mut_slice()),
+        );
+        (windows, value)
+    };
+    let (first, rest) = tapes.0.split_first_mut().expect("at least one chunk");
+    let results: Vec<(usize, f64)> = std::thread::scope(|scope| {
+        let handles: Vec<_> = rest
+            .iter_mut()
+            .enumerate()
+            .map(|(i, work)| scope.spawn(move || run_one(i + 1, work)))
+            .collect();
+        let mut results = vec![run_one(0, first)];
+        results.extend(
+            handles
+                .into_iter()
+                .map(|h| h.join().expect("a chunk's loss panicked")),
+        );
+        results
+    });
+    let mut total = 0.0;
+    for &(windows, value) in &results {
+        total += value * windows as f64 / b as f64;
+    }
+    if let Some(grad) = grad {
+        grad.fill(0.0);
+        for (&(windows, _), (_, g)) in results.iter().zip(&tapes.0) {
+            if windows == 0 {
+                continue;
+            }
+            let share = windows as f32 / b as f32;
+            for (acc, v) in grad.iter_mut().zip(g) {
+                *acc += share * v;
+            }
+        }
+    }
+    total
+}
+
 /// Runs the windows `x [B, S, D]` (batch-major) through `net` the way `run` says, without
 /// gradients: returns the outputs `[B, S, outputs]` and the inputs it saw `[B, S, D]`.
 pub fn run_windows(

@@ -140,6 +140,11 @@ pub struct TrainConfig {
     /// leader) scores every this many model steps of a window, from an offset drawn per
     /// batch (validation: from step 0); its plan loss scores every step. 1: every step.
     pub proportion_stride: usize,
+    /// An upper-LSTM batch's windows are split into this many chunks, each run on its own
+    /// thread, their losses and gradients averaged ([`super::bptt::chunked_loss`]): the same
+    /// result on any number of cores, not the same as another number of chunks. 1: the whole
+    /// batch on one thread.
+    pub batch_chunks: usize,
     /// Seed of every random choice (initialisation, shuffles, noise, segments).
     pub seed: u64,
 }
@@ -266,7 +271,13 @@ impl TrainConfig {
             // The paper weighs 30 of its 50 primitives in the learning-based model: 50 were
             // more than its upper layer could learn.
             learning_primitives: 30,
-            proportion_stride: 1,
+            // The proportion loss on every 4th step, as in the quick preset (see there): at
+            // the paper's sizes the 30 frozen 8×200 primitives are 84 % of a learning-based
+            // batch scored every step (train-bench: 3.3 s of which the upper LSTM 0.54 s), and
+            // 1 in 4 takes it to 1.3 s.
+            proportion_stride: 4,
+            // Two chunks of 8 windows: the upper LSTMs' batches on two cores.
+            batch_chunks: 2,
             seed: 0,
         }
     }
@@ -318,6 +329,9 @@ impl TrainConfig {
             // and 10. Its training time: two-object 417–533 s against 118–138 s, right-to-left
             // 151 s against 65 s (two trainings at once on 2 Zen 4 cores).
             proportion_stride: 4,
+            // The demo trains its two task models at once on two cores, and its committed
+            // reports were trained on whole batches.
+            batch_chunks: 1,
             validation_batches: 4,
             ..Self::paper()
         }
@@ -359,6 +373,7 @@ impl TrainConfig {
             ("batches_per_epoch", self.batches_per_epoch),
             ("max_epochs", self.max_epochs),
             ("proportion_stride", self.proportion_stride),
+            ("batch_chunks", self.batch_chunks),
         ];
         for (field, v) in positive {
             if v == 0 {

@@ -2,7 +2,7 @@
 //! head): whole-window batches of the prepared episodes with input noise, gradients by
 //! [`super::bptt`], Adam, and the weight average of [`TrainConfig::weight_average_batches`].
 
-use super::bptt::{self, Adam, Batch, FlatLstm, PrimitiveBank, RunSpec, Steps, Tape};
+use super::bptt::{self, Adam, Batch, FlatLstm, PrimitiveBank, RunSpec, Steps, Tapes};
 use super::config::TrainConfig;
 use super::fit::{Learner, NoiseRng};
 use super::nets::LstmNet;
@@ -20,7 +20,7 @@ pub struct UpperLearner<'a> {
     adam: Adam,
     /// Running average of the weights and the updates folded into it.
     average: (Vec<f32>, usize),
-    tape: Tape,
+    tapes: Tapes,
     grad: Vec<f32>,
     buffers: Buffers,
     device: Device,
@@ -45,7 +45,7 @@ impl<'a> UpperLearner<'a> {
             net,
             adam: Adam::default(),
             average: (Vec::new(), 0),
-            tape: Tape::default(),
+            tapes: Tapes::new(cfg.batch_chunks),
             buffers: Default::default(),
             device: device.clone(),
         })
@@ -65,7 +65,7 @@ fn batch_loss(
     net: &FlatLstm,
     at: &[SampleAt],
     mut rng: Option<&mut NoiseRng>,
-    (tape, buffers): (&mut Tape, &mut Buffers),
+    (tapes, buffers): (&mut Tapes, &mut Buffers),
     grad: Option<&mut [f32]>,
 ) -> f64 {
     // The offset is drawn only where there is a proportion loss to stride, so the plain
@@ -93,7 +93,7 @@ fn batch_loss(
         steps: data.sequence_length,
     };
     let bank = bank.map(|b| (b, steps));
-    bptt::loss(net, &run_spec(data, cfg), bank, &batch, tape, grad)
+    bptt::chunked_loss(net, &run_spec(data, cfg), bank, &batch, tapes, grad)
 }
 
 /// How `cfg` runs an upper LSTM on `data`.
@@ -112,7 +112,7 @@ impl Learner for UpperLearner<'_> {
             &self.net,
             batch,
             Some(rng),
-            (&mut self.tape, &mut self.buffers),
+            (&mut self.tapes, &mut self.buffers),
             Some(&mut self.grad),
         );
         if value.is_finite() {
@@ -153,7 +153,7 @@ impl Learner for UpperLearner<'_> {
 
     fn loss(&self, model: &LstmNet, batch: &[SampleAt]) -> Result<f64, LearnError> {
         let net = FlatLstm::from_net(model)?;
-        let (mut tape, mut buffers) = (Tape::default(), Buffers::default());
+        let (mut tapes, mut buffers) = (Tapes::new(self.cfg.batch_chunks), Buffers::default());
         Ok(batch_loss(
             self.data,
             self.cfg,
@@ -161,7 +161,7 @@ impl Learner for UpperLearner<'_> {
             &net,
             batch,
             None,
-            (&mut tape, &mut buffers),
+            (&mut tapes, &mut buffers),
             None,
         ))
     }
@@ -274,20 +274,23 @@ mod tests {
                     "{what}: the flat layout round-trips"
                 );
                 let bank = bank.map(|p| PrimitiveBank::new(p, activation).expect("bank"));
-                let mut grad = vec![0.0; flat.params.len()];
-                let (mut tape, mut buffers) = (Tape::default(), Buffers::default());
-                let got = batch_loss(
-                    &prepared,
-                    &cfg,
-                    bank.as_ref(),
-                    &flat,
-                    at,
-                    None,
-                    (&mut tape, &mut buffers),
-                    Some(&mut grad),
-                );
-                let what = format!("{what}, primitives {}", bank.is_some());
-                assert_close(&what, got, want, &grad, &want_grad);
+                // The 3 windows whole, split 2 + 1, and in 4 chunks (one of them empty).
+                for chunks in [1, 2, 4] {
+                    let mut grad = vec![0.0; flat.params.len()];
+                    let (mut tapes, mut buffers) = (Tapes::new(chunks), Buffers::default());
+                    let got = batch_loss(
+                        &prepared,
+                        &cfg,
+                        bank.as_ref(),
+                        &flat,
+                        at,
+                        None,
+                        (&mut tapes, &mut buffers),
+                        Some(&mut grad),
+                    );
+                    let what = format!("{what}, primitives {}, chunks {chunks}", bank.is_some());
+                    assert_close(&what, got, want, &grad, &want_grad);
+                }
             }
         }
     }
