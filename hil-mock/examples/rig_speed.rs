@@ -3,7 +3,8 @@
 //! operator, driven through the protocol by the relay stand-in. Simulated seconds per wall
 //! second, for the full electrical emulation and for the ideal current loop.
 //!
-//! `cargo run --release -p hpm-hil-mock --example rig_speed [-- SECONDS [TASK [MODE]]]`
+//! `cargo run --release -p hpm-hil-mock --example rig_speed [-- SECONDS [TASK [MODE]]]
+//! [--flush-subnormals]]`
 //!
 //! MODE (default all) is one of `full`, `full-1` (one electrical sub-step per PWM period;
 //! sim-board solves driven and braked periods exactly in one step in both, so the two differ
@@ -15,6 +16,12 @@
 //!   lockstep on one core, bytes passed directly (no transport);
 //! - *in-process rig*: [`Rig::spawn_in_process`] (rig thread) + [`teleoperate`] (this
 //!   thread) over duplex streams, the lockstep clock doing the pacing.
+//!
+//! The one-thread run also prints a fingerprint of every byte the boards sent. With
+//! `--flush-subnormals` (x86-64) that thread runs with flush-to-zero and denormals-are-zero
+//! set: a fingerprint equal to the plain run's shows that no subnormal number arose in the rig's
+//! arithmetic (any flushed one would change a result), so subnormals cannot be what slows
+//! the rig on a CPU that takes microcode assists on them; the speed is printed beside it.
 use std::time::Instant;
 
 use hil_mock::relay::{teleoperate, Teleop};
@@ -52,7 +59,20 @@ fn options(mode: Mode) -> RigOptions {
 }
 
 /// Steps the core and the relay on this thread until `seconds` of episode time.
-fn one_thread(robot: &Robot, task: &Task, ideal: Mode, seconds: f64) -> anyhow::Result<()> {
+fn one_thread(
+    robot: &Robot,
+    task: &Task,
+    ideal: Mode,
+    seconds: f64,
+    flush: bool,
+) -> anyhow::Result<()> {
+    if flush {
+        return learn::bench::with_subnormals_flushed(|| {
+            one_thread(robot, task, ideal, seconds, false)
+        })
+        .unwrap_or_else(|| anyhow::bail!("--flush-subnormals: no SSE control register here"));
+    }
+    let mut fingerprint = learn::bench::FNV_START;
     let mut rig = Rig::new(robot.clone(), task.clone(), options(ideal))?;
     let core = rig.core_mut();
     let specs: Vec<_> = core
@@ -80,6 +100,7 @@ fn one_thread(robot: &Robot, task: &Task, ideal: Mode, seconds: f64) -> anyhow::
                 if n == 0 {
                     break;
                 }
+                fingerprint = learn::bench::fnv1a(fingerprint, &buf[..n]);
                 teleop.receive(i, &buf[..n], &mut |k, b| to_boards.push((k, b.to_vec())));
             }
         }
@@ -100,7 +121,8 @@ fn one_thread(robot: &Robot, task: &Task, ideal: Mode, seconds: f64) -> anyhow::
     let boards = timing.boards - timing0.boards;
     let world = timing.world - timing0.world;
     println!(
-        "  one thread:       {:6.2} simulated s per CPU s on one core ({:6.2} per wall s; {:.2} s episode, {:.2} s CPU; boards {:.0} %, world {:.0} %, relay+bytes {:.0} % of wall)",
+        "  one thread{}:       {:6.2} simulated s per CPU s on one core ({:6.2} per wall s; {:.2} s episode, {:.2} s CPU; boards {:.0} %, world {:.0} %, relay+bytes {:.0} % of wall); boards' bytes {fingerprint:016x}",
+        if learn::bench::flushes_subnormals() { ", FTZ+DAZ" } else { "" },
         core.episode_time() / cpu,
         core.episode_time() / wall,
         core.episode_time(),
@@ -143,7 +165,9 @@ fn in_process(robot: &Robot, task: &Task, ideal: Mode, seconds: f64) -> anyhow::
 }
 
 fn main() -> anyhow::Result<()> {
-    let mut args = std::env::args().skip(1);
+    let flag = "--flush-subnormals";
+    let flush = std::env::args().any(|a| a == flag);
+    let mut args = std::env::args().skip(1).filter(|a| a != flag);
     let seconds: f64 = args.next().map(|s| s.parse()).transpose()?.unwrap_or(3.0);
     let task_path = args
         .next()
@@ -165,7 +189,10 @@ fn main() -> anyhow::Result<()> {
     };
     for ideal in modes {
         println!("{}", options(ideal).describe());
-        one_thread(&robot, &task, ideal, seconds)?;
+        one_thread(&robot, &task, ideal, seconds, false)?;
+        if flush {
+            one_thread(&robot, &task, ideal, seconds, true)?;
+        }
         in_process(&robot, &task, ideal, seconds)?;
     }
     Ok(())

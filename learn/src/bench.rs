@@ -1,6 +1,7 @@
 //! Machine limits for roofline comparisons: peak f32 FMA rate, peak int16 multiply-accumulate
 //! rate (the integer kernel's `vpmaddwd`) and read bandwidth, measured on the calling thread
-//! (one core).
+//! (one core); and the tools a benchmark uses to show that subnormal numbers do not arise in
+//! what it times (flush-to-zero runs and output fingerprints).
 
 use crate::kernels::Isa;
 use std::hint::black_box;
@@ -245,4 +246,54 @@ pub fn cpu_model() -> String {
                 .map(|(_, name)| name.trim().to_string())
         })
         .unwrap_or_else(|| "unknown CPU".into())
+}
+
+/// Runs `f` with flush-to-zero (subnormal results become 0) and denormals-are-zero (subnormal
+/// inputs read as 0) set in this thread's SSE control register, restored after; `None` where
+/// there is none.
+pub fn with_subnormals_flushed<T>(f: impl FnOnce() -> T) -> Option<T> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        const FTZ: u32 = 1 << 15;
+        const DAZ: u32 = 1 << 6;
+        let mut saved = 0u32;
+        // SAFETY: `stmxcsr`/`ldmxcsr` read and write the 4-byte control word at the address
+        // given; setting FTZ and DAZ changes only how subnormals round, and the saved word is
+        // put back.
+        unsafe { std::arch::asm!("stmxcsr [{}]", in(reg) &mut saved, options(nostack)) };
+        let flushed = saved | FTZ | DAZ;
+        unsafe { std::arch::asm!("ldmxcsr [{}]", in(reg) &flushed, options(nostack)) };
+        let out = f();
+        unsafe { std::arch::asm!("ldmxcsr [{}]", in(reg) &saved, options(nostack)) };
+        Some(out)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = f;
+        None
+    }
+}
+
+/// Whether this thread flushes subnormals (flush-to-zero set).
+pub fn flushes_subnormals() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let mut csr = 0u32;
+        // SAFETY: as in `with_subnormals_flushed`; this only reads the control word.
+        unsafe { std::arch::asm!("stmxcsr [{}]", in(reg) &mut csr, options(nostack)) };
+        csr & (1 << 15) != 0
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    false
+}
+
+/// The FNV-1a hash's start value, for [`fnv1a`].
+pub const FNV_START: u64 = 0xcbf2_9ce4_8422_2325;
+
+/// FNV-1a over `bytes`, folded into `hash` (from [`FNV_START`]): a fingerprint of a run's
+/// outputs, to show two runs computed the same bits.
+pub fn fnv1a(hash: u64, bytes: &[u8]) -> u64 {
+    bytes.iter().fold(hash, |h, &b| {
+        (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3)
+    })
 }

@@ -14,6 +14,12 @@
 //! (`taskset -c 0,1` for the `+h` rows to get their second core)
 //! (`HPM_ISA=portable|avx2|avx512` forces a kernel; `--updates N` sets the sample count).
 //!
+//! Every row ends with a fingerprint of the planner's outputs over its updates. With
+//! `--flush-subnormals` (x86-64) the whole run, helper threads included, flushes subnormal
+//! numbers to zero (FTZ and DAZ): fingerprints equal to a plain run's show that no subnormal
+//! arose in the planners' arithmetic, so it cannot be what a CPU with slow subnormals spends
+//! its time on.
+//!
 //! `--primitive-sweep 30,50,60,80,100` prints only the sampling-based update per primitive
 //! count (what a library edited by `hpm primitives add|remove` costs per update), in f32 and
 //! in the integer kernels, beside the first count's as the ratio's baseline.
@@ -147,6 +153,9 @@ fn sampling_update(p: usize, precision: Precision, updates: usize) -> (f64, f64)
 fn primitive_sweep(counts: &[usize], updates: usize) {
     println!("CPU: {}", learn::bench::cpu_model());
     println!("kernel ISA: {:?}", Isa::from_env_or_detect());
+    if learn::bench::flushes_subnormals() {
+        println!("subnormals flushed to zero (FTZ, DAZ)");
+    }
     println!(
         "sampling-based update at paper sizes per primitive count ({} samples per primitive), \
          {updates} updates each; ratio to {} primitives",
@@ -174,6 +183,15 @@ fn primitive_sweep(counts: &[usize], updates: usize) {
 }
 
 fn main() {
+    if std::env::args().any(|a| a == "--flush-subnormals") {
+        learn::bench::with_subnormals_flushed(run)
+            .expect("--flush-subnormals: no SSE control register to set on this CPU");
+    } else {
+        run();
+    }
+}
+
+fn run() {
     let mut updates = 300usize;
     let mut sweep: Option<Vec<usize>> = None;
     let mut args = std::env::args().skip(1);
@@ -316,6 +334,9 @@ fn main() {
     };
     println!("CPU: {}", learn::bench::cpu_model());
     println!("kernel ISA: {:?}", Isa::from_env_or_detect());
+    if learn::bench::flushes_subnormals() {
+        println!("subnormals flushed to zero (FTZ, DAZ)");
+    }
     println!(
         "peak f32 FMA rate (one core, {:?}): {:.1} GFMA/s; peak int16 MAC rate (vpmaddwd): \
          {:.1} GMAC/s",
@@ -352,7 +373,7 @@ fn main() {
         n
     );
     println!(
-        "{:<9} {:<5} {:<5} {:>9} {:>9} {:>8} {:>9} {:>7} {:>9} {:>9} {:>9} {:>6}",
+        "{:<9} {:<5} {:<5} {:>9} {:>9} {:>8} {:>9} {:>7} {:>9} {:>9} {:>9} {:>6} {:>16}",
         "planner",
         "bank",
         "LtoF",
@@ -364,7 +385,8 @@ fn main() {
         "t_mem",
         "t_mac",
         "bound",
-        "ratio"
+        "ratio",
+        "outputs"
     );
     let mut breakdowns = Vec::new();
     for mut c in cases {
@@ -379,12 +401,16 @@ fn main() {
         let mut out = vec![0.0f32; d];
         let mut times = Vec::with_capacity(updates);
         let mut phase_times: Vec<PhaseTimes> = Vec::with_capacity(updates);
+        let mut fingerprint = learn::bench::FNV_START;
         for k in 0..updates + 20 {
             let f: Vec<f32> = (0..d).map(|ch| ((k + ch) as f32 * 0.01).sin()).collect();
             let t = Instant::now();
             let ok = c.subject.planner().update(&f, &mut out).is_ok();
             let dt = t.elapsed().as_secs_f64();
             assert!(ok, "planner rejected a valid input");
+            for v in &out {
+                fingerprint = learn::bench::fnv1a(fingerprint, &v.to_le_bytes());
+            }
             if k >= 20 {
                 times.push(dt);
                 if let Subject::MonteCarlo(p) = &c.subject {
@@ -396,7 +422,7 @@ fn main() {
         let bound: f64 = c.phases.iter().map(|p| peaks.bound(p, bw)).sum();
         println!(
             "{:<9} {:<5} {:<5} {:>7.3}ms {:>7.3}ms {:>6.1}MB {:>5.1}GB/s {:>7.1} {:>7.3}ms \
-             {:>7.3}ms {:>7.3}ms {:>6.2}",
+             {:>7.3}ms {:>7.3}ms {:>6.2} {fingerprint:016x}",
             c.label,
             short(c.bank),
             c.l_to_f.map_or("-", short),
