@@ -12,7 +12,8 @@
 //!   [`terminal`]: the operator's keys and answers, and holding the arms until Enter;
 //! - `live` (feature `foxglove`): a live view of the pair in Foxglove over its WebSocket;
 //! - [`execute`]: a trained planner in place of the leader arm (autonomous execution), in
-//!   the host cycle or on its own thread ([`planner_thread`]), its prediction reached over
+//!   the host cycle or on its own thread ([`planner_thread`], on a core of its own:
+//!   [`cores`]), its prediction reached over
 //!   the model period ([`command_ramp`]) within the joints' limits ([`reference_limit`]);
 //! - `eval` (feature `rig`): closed-loop trials of a model on the rig, success rates;
 //! - [`plot`]: PNG plots of a recorded episode;
@@ -30,6 +31,7 @@ pub mod bench_moves;
 pub mod bilateral;
 pub mod calibration;
 pub mod command_ramp;
+pub mod cores;
 pub mod coupling;
 pub mod error;
 #[cfg(feature = "rig")]

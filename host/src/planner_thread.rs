@@ -12,6 +12,9 @@ use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TryRecvError};
 use std::thread::JoinHandle;
 use std::time::Instant;
 
+/// Name of the planner's thread.
+pub const PLANNER_THREAD: &str = "hpm-planner";
+
 /// One planner update's buffers.
 #[derive(Debug, Default)]
 pub struct Job {
@@ -50,12 +53,12 @@ pub struct PlannerThread {
 }
 
 impl PlannerThread {
-    /// Starts `planner` on a thread named `hpm-planner`, for states of `dim` values.
+    /// Starts `planner` on a thread named [`PLANNER_THREAD`], for states of `dim` values.
     pub fn spawn(mut planner: Box<dyn Planner>, dim: usize) -> std::io::Result<PlannerThread> {
         let (jobs, inbox) = sync_channel::<Box<Job>>(1);
         let (outbox, results) = sync_channel::<Box<Job>>(1);
         let thread = std::thread::Builder::new()
-            .name("hpm-planner".into())
+            .name(PLANNER_THREAD.into())
             .spawn(move || {
                 while let Ok(mut job) = inbox.recv() {
                     let start = Instant::now();

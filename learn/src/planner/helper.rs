@@ -105,7 +105,7 @@ impl Helper {
         });
         let theirs = shared.clone();
         let thread = std::thread::Builder::new()
-            .name("mc-mpc helper".into())
+            .name(super::HELPER_THREAD.into())
             .spawn(move || run(&theirs))
             .expect("spawning the MC-MPC helper thread");
         Self {

@@ -23,6 +23,9 @@ pub use replay::ReplayPlanner;
 pub use sampling::{PhaseTimes, SamplingPlanner};
 pub use weighting::{weigh_samples, Temperature, WeightOutcome};
 
+/// Thread name of the MC-MPC planners' helper thread ([`SamplingPlanner::with_helper`]).
+pub const HELPER_THREAD: &str = "mc-mpc helper";
+
 use crate::error::PlanError;
 
 /// Adds the state `f` (`D` values) to every `D`-chunk of `dst`: a residual network's output
