@@ -229,6 +229,25 @@ async fn drive(
     Ok(())
 }
 
+/// Pins the planner, its MC-MPC helper and the servo cycle to cores of their own
+/// ([`host::cores`]) where the machine has at least three; says what it did.
+fn pin_threads() {
+    let layout =
+        host::cores::allowed_cores().map(|cores| host::cores::CoreLayout::for_cores(&cores));
+    match layout {
+        Ok(Some(layout)) => match layout.pin_process() {
+            Ok(_) => info!(
+                "threads pinned: planner on core {}, MC-MPC helper on core {}, servo cycle on \
+                 cores {:?}",
+                layout.planner, layout.helper, layout.servo
+            ),
+            Err(e) => tracing::warn!("threads not pinned to cores: {e}"),
+        },
+        Ok(None) => info!("fewer than 3 cores: the planner shares cores with the servo cycle"),
+        Err(e) => tracing::warn!("threads not pinned to cores: {e}"),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -271,24 +290,5 @@ mod tests {
                 "{text}: {e}"
             );
         }
-    }
-}
-
-/// Pins the planner, its MC-MPC helper and the servo cycle to cores of their own
-/// ([`host::cores`]) where the machine has at least three; says what it did.
-fn pin_threads() {
-    let layout =
-        host::cores::allowed_cores().map(|cores| host::cores::CoreLayout::for_cores(&cores));
-    match layout {
-        Ok(Some(layout)) => match layout.pin_process() {
-            Ok(_) => info!(
-                "threads pinned: planner on core {}, MC-MPC helper on core {}, servo cycle on \
-                 cores {:?}",
-                layout.planner, layout.helper, layout.servo
-            ),
-            Err(e) => tracing::warn!("threads not pinned to cores: {e}"),
-        },
-        Ok(None) => info!("fewer than 3 cores: the planner shares cores with the servo cycle"),
-        Err(e) => tracing::warn!("threads not pinned to cores: {e}"),
     }
 }
