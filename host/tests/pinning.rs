@@ -17,15 +17,18 @@ fn every_thread_runs_only_on_the_cores_its_name_is_given() {
         helper: *cores.last().expect("one core"),
         planner: *cores.last().expect("one core"),
     });
-    let pinned = Arc::new(Barrier::new(4));
+    // A thread takes its name once it runs (std names it from inside), so each one is
+    // waited for before the threads are pinned by name.
+    let (started, pinned) = (Arc::new(Barrier::new(4)), Arc::new(Barrier::new(4)));
     let (tx, rx) = mpsc::channel();
     let workers: Vec<_> = [PLANNER_THREAD, HELPER_THREAD, "tokio-runtime-w"]
         .into_iter()
         .map(|name| {
-            let (pinned, tx) = (pinned.clone(), tx.clone());
+            let (started, pinned, tx) = (started.clone(), pinned.clone(), tx.clone());
             std::thread::Builder::new()
                 .name(name.into())
                 .spawn(move || {
+                    started.wait();
                     pinned.wait();
                     tx.send((name, allowed_cores().expect("reads its cores")))
                         .expect("sends");
@@ -33,6 +36,7 @@ fn every_thread_runs_only_on_the_cores_its_name_is_given() {
                 .expect("spawns")
         })
         .collect();
+    started.wait();
     let report = layout.pin_process().expect("pins");
     pinned.wait();
     for w in workers {

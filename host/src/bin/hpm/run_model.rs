@@ -14,6 +14,7 @@ use host::bilateral::EngageOptions;
 use host::command_ramp::Hold;
 use host::coupling::Coupling;
 use host::execute::Executor;
+use host::planner_thread::PLANNER_THREAD;
 use host::reference_limit::ReferenceLimit;
 use host::state::ArmLayout;
 use host::task::TaskInfo;
@@ -234,8 +235,21 @@ async fn drive(
 fn pin_threads() {
     let layout =
         host::cores::allowed_cores().map(|cores| host::cores::CoreLayout::for_cores(&cores));
+    // A new thread takes its name once it runs: pinning by name waits (up to 0.1 s) until
+    // the planner thread has.
+    let pin = |layout: &host::cores::CoreLayout| {
+        let mut tries = 0;
+        loop {
+            let pinned = layout.pin_process()?;
+            tries += 1;
+            if tries == 50 || pinned.iter().any(|(name, _)| name == PLANNER_THREAD) {
+                return Ok::<_, std::io::Error>(pinned);
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    };
     match layout {
-        Ok(Some(layout)) => match layout.pin_process() {
+        Ok(Some(layout)) => match pin(&layout) {
             Ok(_) => info!(
                 "threads pinned: planner on core {}, MC-MPC helper on core {}, servo cycle on \
                  cores {:?}",
