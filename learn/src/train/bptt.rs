@@ -486,14 +486,9 @@ impl Tapes {
     pub fn new(chunks: usize) -> Self {
         Self((0..chunks.max(1)).map(|_| Default::default()).collect())
     }
-
-    /// The number of chunks a batch is split into.
-    pub fn chunks(&self) -> usize {
-        self.0.len()
-    }
 }
 
-/// [`loss`] with the batch's windows split into `tapes.chunks()` chunks of near-equal size,
+/// [`loss`] with the batch's windows split into as many chunks of near-equal size as `tapes` holds,
 /// each run on its own thread (the first on this one), and the chunks' losses and gradients
 /// averaged by their window counts, in chunk order: the result depends on the number of
 /// chunks, never on the number of cores. With one chunk it is [`loss`] itself.
