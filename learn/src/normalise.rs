@@ -6,8 +6,8 @@ use serde::{Deserialize, Serialize};
 ///
 /// Statistics come from the leader data and are applied to leader and follower alike, so a
 /// leader and a follower that agree map to the same normalised vector. The std is floored
-/// (`std_floor`, default 1 as in public lab code) so near-constant channels — a locked joint,
-/// a gripper that never moves — are not blown up into pure noise.
+/// (`std_floor`: 0.05 in both presets, 1 in public lab code) so near-constant channels — a
+/// locked joint, a gripper that never moves — are not blown up into pure noise.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Normaliser {
     /// Mean per channel.

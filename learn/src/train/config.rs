@@ -60,7 +60,9 @@ pub struct TrainConfig {
     /// What the lower MLPs (baseline, primitives) predict: `leader` (`L(k+1)`),
     /// `from_follower` (`L(k+1) − F(k)`) or `from_plan` (`L(k+1) − F̂(k+1)`).
     pub lower_target: crate::lower_target::LowerTarget,
-    /// Normalisation std floor (1 as in public lab code: channels that barely move stay unscaled).
+    /// Normalisation std floor, physical units: a channel whose std is below it is scaled by
+    /// it instead, so channels that barely move are not blown up into noise (public lab code
+    /// uses 1, which leaves joint angles unscaled). A task model takes its library's.
     pub std_floor: f32,
     /// Std of Gaussian noise added to normalised network inputs during training.
     pub input_noise: f32,
@@ -186,7 +188,15 @@ impl TrainConfig {
             residual: true,
             residual_l_to_f: true,
             lower_target: crate::lower_target::LowerTarget::FromPlan,
-            std_floor: 1.0,
+            // Scale joint angles (std ≈ 0.05–0.3 rad) up to unit variance: with the floor of 1
+            // of public lab code they stay unscaled and the loss barely sees a 1 cm reach
+            // error. Quick preset on the demo's dataset: the closed-loop baseline followed the
+            // demonstration through the reach only with this floor. Paper sizes, two-object
+            // upper LSTMs on the tuning dataset (seed 2): their plans passed the grasps
+            // 0.69–1.4 rad off with a floor of 1, 0.25–0.63 rad with 0.05 (three training runs
+            // of 143–519 s, against 707 s); neither placed an object (0 of 10 baseline and
+            // sampling-based trials 5000–5009).
+            std_floor: 0.05,
             input_noise: 0.1,
             // The upper LSTMs run on their own plan, re-anchored to the follower every 32 model
             // steps (1.28 s), and train that way. Teacher-forced, their one-step error beat
@@ -300,11 +310,6 @@ impl TrainConfig {
                 layers: 3,
                 width: 64,
             },
-            // Scale joint angles (std ≈ 0.05–0.3 rad) up to unit variance: with the paper
-            // preset's floor of 1 they stay unscaled and the loss barely sees a 1 cm reach
-            // error. Measured on the demo's dataset: the closed-loop baseline follows the
-            // demonstration through the reach only with this floor and ~1,000 batches.
-            std_floor: 0.05,
             learning_rate: 3e-3,
             batches_per_epoch: 50,
             // Trained on its own predictions, the right-to-left upper LSTM still improved at

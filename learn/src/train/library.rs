@@ -373,7 +373,7 @@ pub fn check_config(
     library: &Library,
 ) -> Result<(), LearnError> {
     let l = library.manifest();
-    let pairs: [(&str, String, String); 5] = [
+    let mut pairs: Vec<(&str, String, String)> = vec![
         (
             "model_period_s",
             format!("{decimation} servo ticks"),
@@ -396,6 +396,15 @@ pub fn check_config(
             l.residual_l_to_f.to_string(),
         ),
     ];
+    // The task's networks read the library's normaliser, so a different floor in the task's
+    // configuration would silently have no effect. Libraries store their configuration.
+    if let Some(floor) = l.training.get("std_floor").and_then(|v| v.as_f64()) {
+        pairs.push((
+            "std_floor",
+            config.std_floor.to_string(),
+            (floor as f32).to_string(),
+        ));
+    }
     for (field, ours, theirs) in pairs {
         if ours != theirs {
             return Err(LearnError::Mismatch {
