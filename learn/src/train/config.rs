@@ -272,6 +272,11 @@ impl TrainConfig {
             batches_per_epoch: 200,
             max_epochs: 200,
             max_epochs_unvalidated: 40,
+            // Too short for the paper-size upper LSTM (issue 19, session 19; not yet changed, so
+            // that docs/demo-report-paper stays what this preset gives): two-object, tuning
+            // dataset (seed 2), training seed 4: with 15 it stopped at epoch 37 keeping a plan
+            // 0.58 rad off at the grasps, 0/10 baseline and sampling-based (trials 5000–5009);
+            // run all 200 epochs it kept epoch 160 (0.073 rad): 9/10 and 9/10.
             patience: 15,
             validation_batches: 20,
             train_learning_based: true,
