@@ -227,31 +227,34 @@ fn bad_libraries_are_refused_naming_file_and_field() {
         "{err}"
     );
 
-    // A training configuration that differs from the library in a shared setting.
-    let cfg = TrainConfig {
-        horizon: 2,
-        ..small("task-x")
-    };
-    let err = train_demonstrations_on(&cfg, &data(), &lib, &root.join("h2"), Progress::Hidden)
-        .expect_err("horizon")
-        .to_string();
-    assert!(
-        err.contains(LIBRARY_FILE) && err.contains("`horizon`"),
-        "{err}"
-    );
-    // The normaliser's std floor: the task's networks read the library's normaliser, so a
-    // different floor would have no effect.
-    let cfg = TrainConfig {
-        std_floor: small("task-x").std_floor * 2.0,
-        ..small("task-x")
-    };
-    let err = train_demonstrations_on(&cfg, &data(), &lib, &root.join("f2"), Progress::Hidden)
-        .expect_err("std_floor")
-        .to_string();
-    assert!(
-        err.contains(LIBRARY_FILE) && err.contains("`std_floor`"),
-        "{err}"
-    );
+    // A training configuration that differs from the library in a shared setting: the
+    // horizon, or the normaliser's std floor (the task's networks read the library's
+    // normaliser, so a different floor would have no effect).
+    let shared = [
+        (
+            "horizon",
+            TrainConfig {
+                horizon: 2,
+                ..small("task-x")
+            },
+        ),
+        (
+            "std_floor",
+            TrainConfig {
+                std_floor: small("task-x").std_floor * 2.0,
+                ..small("task-x")
+            },
+        ),
+    ];
+    for (field, cfg) in shared {
+        let err = train_demonstrations_on(&cfg, &data(), &lib, &root.join(field), Progress::Hidden)
+            .expect_err(field)
+            .to_string();
+        assert!(
+            err.contains(LIBRARY_FILE) && err.contains(&format!("`{field}`")),
+            "{err}"
+        );
+    }
 
     // A corrupted or missing weights file.
     let broken = root.join("broken");
