@@ -9,16 +9,23 @@
 //! into two chunks of windows on two threads (`batch_chunks` 2, [`bptt::chunked_loss`]), whose
 //! loss must agree with the whole batch's within 1e-5.
 //!
+//! Last, a paper-size primitive library trains with its primitives one after another and on
+//! every core at once (same library, checked by its content hash): library wall time and
+//! primitive training samples per second.
+//!
 //! Run: `cargo run --release -p hpm-learn --bin train-bench [-- --reps N]` (median of N
 //! batches, 5 by default; the paper-size learning-based batch under burn takes seconds).
 
 use burn::tensor::Device;
 use learn::bench::{cpu_model, median_p99};
 use learn::kernels::Activation;
+use learn::synthetic::demonstrations_of_tasks;
 use learn::synthetic::RandomWeights;
 use learn::train::bptt::{self, Batch, FlatLstm, PrimitiveBank, RunSpec, Steps, Tapes};
+use learn::train::library::train_library_on;
 use learn::train::nets::{to_vec, Init, LstmNet, MlpNet};
 use learn::train::reference;
+use learn::train::{Progress, TrainConfig};
 use std::time::Instant;
 
 const DIM: usize = 21;
@@ -172,4 +179,70 @@ fn main() {
             }
         }
     }
+    primitive_library(reps.min(3));
+}
+
+/// Wall time of training a paper-size primitive library (20 primitives of 8×200 and the
+/// L-to-F MLP, a few epochs each, on synthetic demonstrations) with its primitives one after
+/// another and on every core at once; the two libraries must have the same content hash.
+fn primitive_library(reps: usize) {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let config = TrainConfig {
+        max_epochs: 3,
+        max_epochs_unvalidated: 3,
+        batches_per_epoch: 50,
+        ..TrainConfig::paper()
+    };
+    let data = demonstrations_of_tasks(&["prim-a", "prim-b"], 20_000);
+    let dir = std::env::temp_dir().join(format!("hpm-train-bench-{}", std::process::id()));
+    let run = |threads: usize| {
+        let mut hash = String::new();
+        let mut ltof_s = 0.0;
+        let mut epochs = 0;
+        let (ms, _) = median_ms(reps, || {
+            let lib = train_library_on(&config, &data, &[0, 1], &dir, Progress::Hidden, threads)
+                .expect("library trains");
+            hash = lib.report.hash.clone();
+            ltof_s = lib.curves.last().map_or(0.0, |c| c.seconds);
+            epochs = lib
+                .curves
+                .iter()
+                .rev()
+                .skip(1)
+                .map(|c| c.train.len())
+                .sum::<usize>();
+            0.0
+        });
+        (ms / 1e3, ltof_s, epochs, hash)
+    };
+    let (serial_s, serial_ltof_s, epochs, serial_hash) = run(1);
+    let (parallel_s, parallel_ltof_s, _, parallel_hash) = run(cores);
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(
+        serial_hash, parallel_hash,
+        "the same library on any number of threads"
+    );
+    let samples = (epochs * config.batches_per_epoch * config.batch_size) as f64;
+    println!(
+        "\nprimitive library, paper sizes (20 primitives of 8×200 and the L-to-F MLP, 3 epochs \
+         of 50 batches of 16 each, synthetic demonstrations), median of {reps}, on {}",
+        cpu_model()
+    );
+    println!(
+        "{:<26} {:>10} {:>16}",
+        "primitives", "library s", "primitive samples/s"
+    );
+    for (name, s, ltof_s) in [
+        ("one after another".to_string(), serial_s, serial_ltof_s),
+        (format!("{cores} at once"), parallel_s, parallel_ltof_s),
+    ] {
+        println!(
+            "{name:<26} {s:>10.2} {:>16.0}",
+            samples / (s - ltof_s).max(1e-9)
+        );
+    }
+    println!(
+        "speed-up {:.2}× (library), same content hash {serial_hash}",
+        serial_s / parallel_s
+    );
 }

@@ -272,12 +272,19 @@ impl TrainConfig {
             batches_per_epoch: 200,
             max_epochs: 200,
             max_epochs_unvalidated: 40,
-            // Too short for the paper-size upper LSTM (issue 19, session 19; not yet changed, so
-            // that docs/demo-report-paper stays what this preset gives): two-object, tuning
-            // dataset (seed 2), training seed 4: with 15 it stopped at epoch 37 keeping a plan
-            // 0.58 rad off at the grasps, 0/10 baseline and sampling-based (trials 5000–5009);
-            // run all 200 epochs it kept epoch 160 (0.073 rad): 9/10 and 9/10.
-            patience: 15,
+            // Long enough for the paper-size upper LSTM, whose as-run score swings 0.1–3 rad from
+            // one epoch to the next for its first ~50 epochs while its validation loss keeps
+            // falling. Two-object, tuning dataset (seed 2), all 200 epochs: training seed 4 kept
+            // epoch 160 (grasp-pose score 0.073 rad), baseline and sampling-based 9/10 and 9/10
+            // (trials 5000–5009); seed 5 kept epoch 178 (0.069 rad), 10/10 and 10/10. The same
+            // score curves cut by this rule: patience 15 stops them at epochs 36 and 48 keeping
+            // 0.58 and 0.65 rad (0/10 and 0/10 as trained with 15); 25 at 199 and 162
+            // (0.073, 0.098); 40 or more runs both to epoch 199.
+            // It does not rescue a run that never finds the grasps: in docs/demo-report-paper
+            // (another recording, training seed 1) the two-object upper LSTM ran 167 epochs and
+            // kept epoch 17 (0.65 rad), as with 15; right-to-left's learning-based model placed
+            // the sponge in 20 of 20 there, against 0 of 20 with 15.
+            patience: 50,
             validation_batches: 20,
             train_learning_based: true,
             outcomes: Vec::new(),

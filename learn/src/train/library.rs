@@ -18,8 +18,11 @@ use crate::prepare::{prepare, Demonstrations, PrepareConfig, Prepared};
 use crate::roles::{assign, Roles};
 use burn::module::Module;
 use burn::tensor::Device;
+use indicatif::ProgressBar;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
 use std::time::Instant;
 
 use super::held_out;
@@ -64,13 +67,26 @@ const FAR_Z: f32 = 1.25;
 
 /// Trains the library of `config` on `data` (primitives cut from the demonstrations at
 /// positions `primitive`) and writes it to `dir` (`library.json`, `weights.safetensors`,
-/// `training.json`).
+/// `training.json`). Its primitives train on every core at once.
 pub fn train_library(
     config: &TrainConfig,
     data: &Demonstrations,
     primitive: &[usize],
     dir: &Path,
     progress: Progress,
+) -> Result<TrainedLibrary, LearnError> {
+    train_library_on(config, data, primitive, dir, progress, cores())
+}
+
+/// [`train_library`] with its primitives trained `threads` at once (each on its own thread):
+/// the same library on any number.
+pub fn train_library_on(
+    config: &TrainConfig,
+    data: &Demonstrations,
+    primitive: &[usize],
+    dir: &Path,
+    progress: Progress,
+    threads: usize,
 ) -> Result<TrainedLibrary, LearnError> {
     let started = Instant::now();
     let decimation = decimation_of(config, data)?;
@@ -91,7 +107,7 @@ pub fn train_library(
     let mut store = TensorStore::new();
     let mut networks = Vec::new();
     let mut primitives = Vec::new();
-    for (k, (p, entry, tensors)) in train_primitives(&mut ctx, &mut init, data, 0)?
+    for (k, (p, entry, tensors)) in train_primitives(&mut ctx, &mut init, data, 0, threads)?
         .into_iter()
         .enumerate()
     {
@@ -106,14 +122,16 @@ pub fn train_library(
         &mut init,
         &ctx.device.clone(),
     );
-    let ltof = ctx.run(
+    let (ltof, curve) = ctx.fit_burn(
         ltof,
         names::L_TO_F,
         seed(config, 3),
         &prepared.all_steps,
         None,
         Ctx::ltof_loss,
+        &ctx.bar,
     )?;
+    ctx.curves.push(curve);
     networks.push(ltof.valid().export(names::L_TO_F, &mut store)?);
     let l_to_f_held_out = held_out::mlp_error(
         &prepared,
@@ -222,7 +240,7 @@ pub fn add_primitives(
         curves: Vec::new(),
     };
     let mut init = Init::new(config.seed.wrapping_add(lib.next_id as u64));
-    let added = train_primitives(&mut ctx, &mut init, data, lib.next_id)?;
+    let added = train_primitives(&mut ctx, &mut init, data, lib.next_id, cores())?;
     ctx.bar.finish_and_clear();
     let trained_ids = added.iter().map(|(p, _, _)| p.id).collect();
     library.add(
@@ -245,60 +263,136 @@ pub fn add_primitives(
 }
 
 /// Trains one lower MLP per segment of `ctx.data`, ids from `first_id`, each its tensors and
-/// entry.
+/// entry. The networks are independent (each its own seed, data and initial weights, drawn
+/// from `init` in id order first), so they train `threads` at once, one per thread, with the
+/// same result as one after another; their curves go to `ctx.curves` in id order.
 fn train_primitives(
     ctx: &mut Ctx<'_>,
     init: &mut Init,
     data: &Demonstrations,
     first_id: usize,
-) -> Result<Vec<(LibraryPrimitive, NetworkEntry, TensorStore)>, LearnError> {
+    threads: usize,
+) -> Result<Vec<PrimitiveOut>, LearnError> {
     let p: &Prepared = ctx.data;
-    let (d, n) = (p.dim, p.horizon);
-    let sizes = mlp_sizes((1 + n) * d, ctx.cfg.lower, d);
-    let device = ctx.device.clone();
-    let plain = device.clone().inner();
-    let mut out = Vec::with_capacity(p.segments.len());
-    for (k, segment) in p.segments.iter().enumerate() {
-        let id = first_id + k;
-        let name = names::primitive(id);
-        let m = MlpNet::new(&sizes, init, &device);
-        let m = ctx.run(
-            m,
-            &name,
-            seed(ctx.cfg, 100 + id as u64),
-            &p.primitive_samples[k],
-            None,
-            Ctx::lower_loss,
-        )?;
-        let mut tensors = TensorStore::new();
-        let entry = m.valid().export(&name, &mut tensors)?;
-        let held_out = held_out::mlp_error(
-            p,
-            &m.valid(),
-            held_out::MlpKind::Lower,
-            ctx.cfg.activation,
-            &name,
-            &p.primitive_samples[k].1,
-            &plain,
-        )?;
-        let task = data
-            .demos
-            .iter()
-            .find(|e| e.episode == segment.episode)
-            .map(|e| e.task.clone())
-            .unwrap_or_default();
-        let primitive = LibraryPrimitive {
-            id,
-            task,
-            dataset_hash: data.dataset_hash.clone(),
-            episode: segment.episode,
-            start: segment.start,
-            end: segment.end,
-            held_out,
-        };
-        out.push((primitive, entry, tensors));
+    let sizes = mlp_sizes((1 + p.horizon) * p.dim, ctx.cfg.lower, p.dim);
+    let count = p.segments.len();
+    let nets: Vec<Mutex<Option<MlpNet>>> = (0..count)
+        .map(|_| Mutex::new(Some(MlpNet::new(&sizes, init, &ctx.device))))
+        .collect();
+    ctx.bar.set_length(count as u64);
+    ctx.bar.set_position(0);
+    ctx.bar.set_message("primitives");
+    let next = AtomicUsize::new(0);
+    let shared: &Ctx<'_> = ctx;
+    let mut done: Vec<(usize, Result<Trained, LearnError>)> = std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..threads.clamp(1, count.max(1)))
+            .map(|_| {
+                scope.spawn(|| {
+                    let mut out = Vec::new();
+                    loop {
+                        let k = next.fetch_add(1, Ordering::Relaxed);
+                        if k >= count {
+                            return out;
+                        }
+                        let net = nets[k].lock().map(|mut n| n.take());
+                        let result = match net {
+                            Ok(Some(net)) => train_primitive(shared, net, data, first_id, k),
+                            _ => Err(LearnError::Training(format!(
+                                "{}: a primitive worker failed",
+                                names::primitive(first_id + k)
+                            ))),
+                        };
+                        shared.bar.inc(1);
+                        out.push((k, result));
+                    }
+                })
+            })
+            .collect();
+        workers
+            .into_iter()
+            .flat_map(|w| w.join().unwrap_or_default())
+            .collect()
+    });
+    done.sort_by_key(|(k, _)| *k);
+    if done.len() != count {
+        return Err(LearnError::Training(
+            "a primitive worker thread panicked".into(),
+        ));
+    }
+    let mut out = Vec::with_capacity(count);
+    for (_, result) in done {
+        let trained = result?;
+        ctx.curves.push(trained.curve);
+        out.push(trained.primitive);
     }
     Ok(out)
+}
+
+/// The cores this process may use: how many primitives train at once.
+fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+/// A trained primitive: its library entry, network entry and tensors.
+type PrimitiveOut = (LibraryPrimitive, NetworkEntry, TensorStore);
+
+/// A primitive trained by a worker thread, with its loss curve.
+struct Trained {
+    primitive: PrimitiveOut,
+    curve: Curve,
+}
+
+/// Trains the `k`-th segment's lower MLP `net` (id `first_id + k`) and exports it.
+fn train_primitive(
+    ctx: &Ctx<'_>,
+    net: MlpNet,
+    data: &Demonstrations,
+    first_id: usize,
+    k: usize,
+) -> Result<Trained, LearnError> {
+    let p: &Prepared = ctx.data;
+    let segment = &p.segments[k];
+    let id = first_id + k;
+    let name = names::primitive(id);
+    let (m, curve) = ctx.fit_burn(
+        net,
+        &name,
+        seed(ctx.cfg, 100 + id as u64),
+        &p.primitive_samples[k],
+        None,
+        Ctx::lower_loss,
+        &ProgressBar::hidden(),
+    )?;
+    let mut tensors = TensorStore::new();
+    let entry = m.valid().export(&name, &mut tensors)?;
+    let held_out = held_out::mlp_error(
+        p,
+        &m.valid(),
+        held_out::MlpKind::Lower,
+        ctx.cfg.activation,
+        &name,
+        &p.primitive_samples[k].1,
+        &ctx.device.clone().inner(),
+    )?;
+    let task = data
+        .demos
+        .iter()
+        .find(|e| e.episode == segment.episode)
+        .map(|e| e.task.clone())
+        .unwrap_or_default();
+    let primitive = LibraryPrimitive {
+        id,
+        task,
+        dataset_hash: data.dataset_hash.clone(),
+        episode: segment.episode,
+        start: segment.start,
+        end: segment.end,
+        held_out,
+    };
+    Ok(Trained {
+        primitive: (primitive, entry, tensors),
+        curve,
+    })
 }
 
 /// The sorted tasks of the demonstrations at `positions`.
@@ -419,4 +513,60 @@ pub fn check_config(
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The primitives of two synthetic demonstrations, trained on `threads` threads: each
+    /// one's library entry, tensors and per-epoch losses (as text, so that NaN equals NaN).
+    fn primitives(threads: usize) -> (Vec<PrimitiveOut>, Vec<String>) {
+        let data = crate::synthetic::demonstrations_of_tasks(&["prim-a", "prim-b"], 1200);
+        let config = TrainConfig {
+            max_epochs_unvalidated: 2,
+            batches_per_epoch: 3,
+            primitives_per_demo: 3,
+            ..TrainConfig::quick()
+        };
+        let roles = Roles {
+            target: Vec::new(),
+            primitive: vec![0, 1],
+        };
+        let decimation = decimation_of(&config, &data).expect("decimation");
+        let prepared =
+            prepare(&data, &roles, &prepare_config(&config, decimation)).expect("prepared");
+        let mut ctx = Ctx {
+            cfg: &config,
+            data: &prepared,
+            device: Device::flex().autodiff(),
+            bar: ProgressBar::hidden(),
+            curves: Vec::new(),
+        };
+        let out = train_primitives(&mut ctx, &mut Init::new(config.seed), &data, 0, threads)
+            .expect("primitives train");
+        let curves = ctx
+            .curves
+            .iter()
+            .map(|c| {
+                format!(
+                    "{} {:?} {:?} {}",
+                    c.name, c.train, c.validation, c.best_epoch
+                )
+            })
+            .collect();
+        (out, curves)
+    }
+
+    #[test]
+    fn primitives_trained_at_once_on_several_threads_equal_those_trained_one_after_another() {
+        let (serial, serial_curves) = primitives(1);
+        assert_eq!(serial.len(), 6, "three primitives per demonstration");
+        let (parallel, parallel_curves) = primitives(4);
+        assert_eq!(serial_curves, parallel_curves);
+        assert!(serial == parallel, "same entries and weights, bit for bit");
+        // Not trivially equal: the networks' losses differ from one another.
+        let losses = |c: &str| c.split_once(' ').map(|(_, l)| l.to_string());
+        assert_ne!(losses(&serial_curves[0]), losses(&serial_curves[1]));
+    }
 }

@@ -250,25 +250,27 @@ impl Ctx<'_> {
         })
     }
 
-    /// Trains an MLP with burn's autodiff on `loss`.
-    fn run<M: Module>(
-        &mut self,
+    /// Trains an MLP with burn's autodiff on `loss`, drawing on `bar` (the context's own, or
+    /// a hidden one for a worker thread training one of several networks at once): the
+    /// trained network and its curve, which the caller records in `curves`.
+    #[allow(clippy::too_many_arguments)]
+    fn fit_burn<M: Module>(
+        &self,
         model: M,
         name: &str,
         seed: u64,
         split: &(Vec<SampleAt>, Vec<SampleAt>),
         select: Option<Selection<'_, M>>,
         loss: impl Fn(&Self, &M, &[SampleAt], &Device, Option<&mut NoiseRng>) -> Tensor<1>,
-    ) -> Result<M, LearnError> {
+        bar: &ProgressBar,
+    ) -> Result<(M, Curve), LearnError> {
         let device = self.device.clone();
         let learner = BurnLearner::new(model, self.cfg, &device, |m, at, dev, rng| {
             loss(self, m, at, dev, rng)
         });
-        let (m, curve) = fit(
-            learner, name, self.cfg, seed, &split.0, &split.1, &self.bar, select,
-        )?;
-        self.curves.push(curve);
-        Ok(m)
+        fit(
+            learner, name, self.cfg, seed, &split.0, &split.1, bar, select,
+        )
     }
 
     /// Trains an upper LSTM ([`upper::UpperLearner`]); with `bank`, the learning-based one.
@@ -606,14 +608,16 @@ fn train_task(
 
     let lower_sizes = mlp_sizes((1 + n) * d, config.lower, d);
     let base = MlpNet::new(&lower_sizes, &mut init, &device);
-    let base = ctx.run(
+    let (base, curve) = ctx.fit_burn(
         base,
         names::BASELINE_LOWER,
         seed(2),
         &prepared.target_steps,
         None,
         Ctx::lower_loss,
+        &ctx.bar,
     )?;
+    ctx.curves.push(curve);
     networks.push(base.valid().export(names::BASELINE_LOWER, &mut store)?);
     held_out.extend(held_out::mlp_error(
         &prepared,
