@@ -21,7 +21,6 @@ use burn::tensor::Device;
 use indicatif::ProgressBar;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 use std::time::Instant;
 
@@ -276,13 +275,18 @@ fn train_primitives(
     let p: &Prepared = ctx.data;
     let sizes = mlp_sizes((1 + p.horizon) * p.dim, ctx.cfg.lower, p.dim);
     let count = p.segments.len();
-    let nets: Vec<Mutex<Option<MlpNet>>> = (0..count)
-        .map(|_| Mutex::new(Some(MlpNet::new(&sizes, init, &ctx.device))))
-        .collect();
+    // Built here, in id order, so that each network's initial weights do not depend on the
+    // threads; the workers then take them one at a time.
+    let queue = Mutex::new(
+        (0..count)
+            .map(|_| MlpNet::new(&sizes, init, &ctx.device))
+            .enumerate()
+            .collect::<Vec<_>>()
+            .into_iter(),
+    );
     ctx.bar.set_length(count as u64);
     ctx.bar.set_position(0);
     ctx.bar.set_message("primitives");
-    let next = AtomicUsize::new(0);
     let shared: &Ctx<'_> = ctx;
     let mut done: Vec<(usize, Result<Trained, LearnError>)> = std::thread::scope(|scope| {
         let workers: Vec<_> = (0..threads.clamp(1, count.max(1)))
@@ -290,20 +294,13 @@ fn train_primitives(
                 scope.spawn(|| {
                     let mut out = Vec::new();
                     loop {
-                        let k = next.fetch_add(1, Ordering::Relaxed);
-                        if k >= count {
+                        // The lock is released before the network trains.
+                        let next = queue.lock().ok().and_then(|mut q| q.next());
+                        let Some((k, net)) = next else {
                             return out;
-                        }
-                        let net = nets[k].lock().map(|mut n| n.take());
-                        let result = match net {
-                            Ok(Some(net)) => train_primitive(shared, net, data, first_id, k),
-                            _ => Err(LearnError::Training(format!(
-                                "{}: a primitive worker failed",
-                                names::primitive(first_id + k)
-                            ))),
                         };
+                        out.push((k, train_primitive(shared, net, data, first_id, k)));
                         shared.bar.inc(1);
-                        out.push((k, result));
                     }
                 })
             })
