@@ -7,7 +7,9 @@
 //! (NETWORK: `upper`, the default, or `learning_upper`). Prints, per demonstration of the
 //! model's target task and gripper event, the plan's joint-angle error (rad) per arm joint there,
 //! and the closest the plan passes that pose within `learn::gripper::EVENT_WINDOW_S` (largest
-//! error over the arm joints: what `upper_selection = "grasp_pose"` scores).
+//! error over the arm joints: what `upper_selection = "grasp_pose"` scores), and where the
+//! plan's own gripper event of that kind is, with the arm's error at it: where the arm is when
+//! the planned fingers start to move.
 
 use learn::gripper;
 use learn::model::{decimate, Expectation, Model};
@@ -43,19 +45,39 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             norm.denormalise(lstm.input(), &mut plan[k * d..(k + 1) * d]);
         }
         let angle: Vec<f32> = recorded.chunks(d).map(|r| r[g]).collect();
+        let planned: Vec<f32> = plan.chunks(d).map(|r| r[g]).collect();
+        let plan_events = gripper::events(&planned, period_s);
         for e in gripper::events(&angle, period_s) {
+            // The plan's own event of the same kind nearest in time: where its arm is when its
+            // fingers start to move.
+            let own = plan_events
+                .iter()
+                .filter(|p| p.closes == e.closes)
+                .min_by_key(|p| p.step.abs_diff(e.step));
+            let at_own = own.map_or("no plan event".to_string(), |p| {
+                let worst = arm
+                    .iter()
+                    .map(|&c| (plan[p.step * d + c] - recorded[e.step * d + c]).abs())
+                    .fold(0.0, f32::max);
+                format!(
+                    "plan's own event {:+.2} s, arm off {:.3} there",
+                    (p.step as f64 - e.step as f64) * period_s,
+                    worst
+                )
+            });
             let errors: Vec<String> = (arm.iter())
                 .map(|&c| format!("{:+.3}", plan[e.step * d + c] - recorded[e.step * d + c]))
                 .collect();
             let near = gripper::pose_error_near(&plan, &recorded, d, &arm, e.step, window);
             println!(
-                "episode {:>3} t {:>5.2} s gripper {}: plan − demonstration {} (closest within {} s: {:.3})",
+                "episode {:>3} t {:>5.2} s gripper {}: plan − demonstration {} (closest within {} s: {:.3}; {})",
                 demo.episode,
                 e.step as f64 * period_s,
                 if e.closes { "closes" } else { "opens " },
                 errors.join(" "),
                 gripper::EVENT_WINDOW_S,
-                near
+                near,
+                at_own
             );
         }
     }
