@@ -5,7 +5,7 @@
 //!
 //! `cargo run --release -p hpm-learn --example upper_plan -- MODEL_DIR DATASET_DIR [NETWORK]`
 //! (NETWORK: `upper`, the default, or `learning_upper`). Prints, per demonstration of the
-//! model's target task and gripper event, the plan's joint-angle error (rad) per arm joint there,
+//! model's target task and gripper event, the plan's joint-angle error (rad) per arm joint and the gripper there,
 //! and the closest the plan passes that pose within `learn::gripper::EVENT_WINDOW_S` (largest
 //! error over the arm joints: what `upper_selection = "grasp_pose"` scores), and where the
 //! plan's own gripper event of that kind is, with the arm's error at it: where the arm is when
@@ -65,7 +65,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     worst
                 )
             });
-            let errors: Vec<String> = (arm.iter())
+            let errors: Vec<String> = (arm.iter().chain([&g]))
                 .map(|&c| format!("{:+.3}", plan[e.step * d + c] - recorded[e.step * d + c]))
                 .collect();
             let near = gripper::pose_error_near(&plan, &recorded, d, &arm, e.step, window);
