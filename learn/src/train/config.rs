@@ -37,10 +37,6 @@ pub enum UpperSelection {
     /// the object. Falls back to [`UpperSelection::AsRun`] when the robot has no joint named
     /// [`crate::gripper::GRIPPER_JOINT`] or no held-out episode has a gripper event.
     GraspPose,
-    /// As [`UpperSelection::GraspPose`], with the gripper angle scored beside the arm pose
-    /// where the gripper starts to open: the plan must have held the grip it was shown, not
-    /// only reached the object (rad, the worst channel).
-    GripPose,
 }
 
 /// Everything `train` needs to know besides the data.
@@ -343,14 +339,11 @@ impl TrainConfig {
             // 2, 20 and 20 of 20 baseline trials. Three runs, the best-scored kept: about
             // 5 min more per task on two cores (the quick upper LSTM trains in ~2.5 min).
             upper_restarts: 3,
-            // The grip scored beside the arm pose where the gripper opens: the demo's seed-1
-            // two-object baseline dropped block A in 13 of 20 trials, its plan holding the
-            // gripper 0.04–0.09 rad more open than the demonstration (0.55–0.6 rad against
-            // 0.51), which the arm-only score does not see. Tuning dataset (seed 2),
-            // two-object, training seeds 4–9, trials 5000–5009, baseline / sampling-based of
-            // 10, arm only against arm and grip: seed 5 8/7 against 10/10; seeds 4, 6, 7, 8, 9
-            // kept the same run and epoch either way (6/4, 10/10, 0/0, 0/0, 0/3).
-            upper_selection: UpperSelection::GripPose,
+            // Kept by the arm pose alone (`grasp_pose`, as in the paper preset). Scoring the
+            // gripper angle too where it opens (the held grip) was tried on the tuning dataset
+            // (seed 2, trials 5000–5009, training seeds 4–9): two-object seed 5 baseline /
+            // sampling 8/7 → 10/10, right-to-left seed 6 learning-based 9 → 3 of 10, every
+            // other model the same weights; not adopted.
             // The proportion loss on every 4th step (offset drawn per batch): the 30 frozen
             // primitives are most of a learning-based batch. Learning-based planner on the
             // tuning dataset (seed 2, trials 5000–5009, of 10), every step against 1 in 4:

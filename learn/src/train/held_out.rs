@@ -231,8 +231,7 @@ pub fn lstm_rollout_error(
 /// How far an upper LSTM's plan, run as in closed loop (as [`lstm_rollout_error`]), is from
 /// the demonstrated arm pose where the gripper acts: per held-out window, the worst over its
 /// gripper events of [`gripper::pose_error_near`] (rad, largest over the joints other than
-/// joint `gripper`, and with `with_grip` over the gripper too where it starts to open),
-/// averaged over the windows. `period_s` is the model period. `None` when no
+/// joint `gripper`), averaged over the windows. `period_s` is the model period. `None` when no
 /// window has a gripper event.
 #[allow(clippy::too_many_arguments)]
 pub fn grasp_pose_error(
@@ -241,17 +240,12 @@ pub fn grasp_pose_error(
     every: usize,
     pull: f32,
     gripper_joint: usize,
-    with_grip: bool,
     period_s: f64,
     samples: &[SampleAt],
 ) -> Result<Option<f64>, LearnError> {
     let d = data.dim;
     let joints = d / 3;
     let arm: Vec<usize> = (0..joints).filter(|&c| c != gripper_joint).collect();
-    // At a release the recorded pose holds the grip: with `with_grip` its angle is scored too.
-    let arm_and_grip: Vec<usize> = (0..joints)
-        .filter(|&c| with_grip || c != gripper_joint)
-        .collect();
     let window = (gripper::EVENT_WINDOW_S / period_s).round() as usize;
     let (mut sum, mut windows) = (0.0, 0);
     rollouts(data, net, every, pull, samples, |x, seen, valid| {
@@ -261,10 +255,7 @@ pub fn grasp_pose_error(
         let angle: Vec<f32> = recorded.chunks(d).map(|r| r[gripper_joint]).collect();
         let worst = gripper::events(&angle, period_s)
             .iter()
-            .map(|e| {
-                let channels = if e.closes { &arm } else { &arm_and_grip };
-                gripper::pose_error_near(&plan, &recorded, d, channels, e.step, window)
-            })
+            .map(|e| gripper::pose_error_near(&plan, &recorded, d, &arm, e.step, window))
             .fold(None, |w: Option<f32>, e| Some(w.map_or(e, |w| w.max(e))));
         if let Some(w) = worst {
             sum += f64::from(w);
@@ -342,14 +333,13 @@ mod tests {
     const DECIMATION: usize = 4;
 
     /// An arm joint moving 0 → 0.3 rad over the first second, a gripper (joint 1) closing
-    /// from 1.0 to 0.5 rad over 0.2 s from 2 s on and opening again from 3.2 s on; 4 s at
-    /// `RATE_HZ`, ω and τ zero.
+    /// from 1.0 to 0.5 rad over 0.2 s from 2 s on; 4 s at `RATE_HZ`, ω and τ zero.
     fn episode(e: usize) -> Demo {
         let follower: Vec<f32> = (0..400)
             .flat_map(|t| {
                 let s = t as f32 / RATE_HZ as f32;
                 let arm = 0.3 * s.min(1.0);
-                let grip = 1.0 - 2.5 * (s - 2.0).clamp(0.0, 0.2) + 2.5 * (s - 3.2).clamp(0.0, 0.2);
+                let grip = 1.0 - 2.5 * (s - 2.0).clamp(0.0, 0.2);
                 [arm, grip, 0.0, 0.0, 0.0, 0.0]
             })
             .collect();
@@ -362,8 +352,7 @@ mod tests {
     }
 
     #[test]
-    fn a_plan_that_stands_still_misses_the_grasp_pose_by_as_far_as_the_arm_moved_and_the_grip_by_as_far_as_the_gripper_closed(
-    ) {
+    fn a_plan_that_stands_still_misses_the_grasp_pose_by_as_far_as_the_arm_moved() {
         let data = Demonstrations {
             robot: "test-arm".into(),
             joint_names: vec!["joint1".into(), "gripper".into()],
@@ -395,24 +384,12 @@ mod tests {
         net.head.weight = Param::from_tensor(Tensor::zeros([8, 6], &device));
         net.head.bias = Some(Param::from_tensor(Tensor::zeros([6], &device)));
         let period_s = DECIMATION as f64 / RATE_HZ;
-        let score = |with_grip| {
-            grasp_pose_error(
-                &prepared,
-                &net,
-                1000,
-                0.0,
-                1,
-                with_grip,
-                period_s,
-                &prepared.windows.1,
-            )
+        let e = grasp_pose_error(&prepared, &net, 1000, 0.0, 1, period_s, &prepared.windows.1)
             .expect("runs")
-            .expect("the gripper closes in every held-out window")
-        };
-        let e = score(false);
-        // At the grasp (2 s) and the release (3.2 s) the arm is at 0.3 rad, and the plan holds
-        // the arm where its window started (tick t0 of the decimation phase, 0.003 rad per
-        // tick); the gripper's own 0.5 rad is not counted.
+            .expect("the gripper closes in every held-out window");
+        // At the grasp (2 s) the arm is at 0.3 rad, and the plan holds the arm where its
+        // window started (tick t0 of the decimation phase, 0.003 rad per tick); the gripper's
+        // own 0.5 rad is not counted.
         let w = &prepared.windows.1;
         let expected = w
             .iter()
@@ -426,13 +403,6 @@ mod tests {
         assert!(
             expected < 0.3 && expected > 0.29,
             "every phase is held out: {w:?}"
-        );
-        // With the grip scored, the release counts the plan's open gripper (1.0 rad) against
-        // the held grip (0.5 rad, up to 0.1 rad opened by the event's step).
-        let with_grip = score(true);
-        assert!(
-            (0.39..=0.5 + 1e-4).contains(&with_grip),
-            "grip-pose error {with_grip}, arm alone {e}"
         );
     }
 }

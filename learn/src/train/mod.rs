@@ -545,7 +545,6 @@ fn train_task(
     };
     let gripper_joint = crate::gripper::joint_index(&data.joint_names);
     // The grasp-pose selection score (rad), or the as-run one where there is no gripper event.
-    let with_grip = config.upper_selection == UpperSelection::GripPose;
     let grasp_pose = |m: &LstmNet| {
         let e = match gripper_joint {
             Some(g) => held_out::grasp_pose_error(
@@ -554,7 +553,6 @@ fn train_task(
                 config.run_anchor(),
                 config.rollout_pull,
                 g,
-                with_grip,
                 decimation as f64 / data.servo_rate_hz,
                 &selection_windows,
             )?,
@@ -565,7 +563,7 @@ fn train_task(
     let upper_select: Option<Selection<'_, LstmNet>> = match config.upper_selection {
         UpperSelection::ValidationLoss => None,
         UpperSelection::AsRun => Some(&as_run),
-        UpperSelection::GraspPose | UpperSelection::GripPose => Some(&grasp_pose),
+        UpperSelection::GraspPose => Some(&grasp_pose),
     };
     // The first run starts from the shared initialiser's stream, every restart from its own.
     let mut upper = ctx.run_upper_lstm(&upper, names::UPPER, seed(1), upper_select, None)?;

@@ -567,11 +567,9 @@ fn report_markdown(
          standing still for that second; the rows `(as run)` run an upper LSTM the way it runs \
          in closed loop (from each episode's first state on its own predictions, reading the \
          follower only at the run anchors) beside standing still at the first state. The kept \
-         epoch of an upper LSTM is chosen by its plan's pose error at the held-out \
-         episodes' gripper events: the arm's (`upper_selection = \"grasp_pose\"`, the paper \
-         preset), or the arm's and, where the gripper opens, the held grip's (`\"grip_pose\"`, \
-         the quick preset); `hpm train` prints it per run. With `\"as_run\"` it is that \
-         row's error.\n"
+         epoch of an upper LSTM is chosen by its plan's arm-pose error at the held-out \
+         episodes' gripper events (`upper_selection = \"grasp_pose\"`; `hpm train` prints \
+         it per run), or with `\"as_run\"` by that row's error.\n"
     );
     for (task, rows) in held_out {
         let _ = writeln!(
