@@ -5,11 +5,12 @@
 //!
 //! `cargo run --release -p hpm-learn --example upper_plan -- MODEL_DIR DATASET_DIR [NETWORK]`
 //! (NETWORK: `upper`, the default, or `learning_upper`). Prints, per demonstration of the
-//! model's target task and gripper event, the plan's joint-angle error (rad) per arm joint and the gripper there,
-//! and the closest the plan passes that pose within `learn::gripper::EVENT_WINDOW_S` (largest
-//! error over the arm joints: what `upper_selection = "grasp_pose"` scores), and where the
-//! plan's own gripper event of that kind is, with the arm's error at it: where the arm is when
-//! the planned fingers start to move.
+//! model's target task and gripper event:
+//! - the plan's joint-angle error (rad) there, per arm joint and for the gripper;
+//! - the closest the plan passes that pose within `learn::gripper::EVENT_WINDOW_S` (largest
+//!   error over the arm joints: what `upper_selection = "grasp_pose"` scores);
+//! - the plan's own gripper event of that kind nearest in time, and the arm's error at it:
+//!   where the arm is when the planned fingers start to move.
 
 use learn::gripper;
 use learn::model::{decimate, Expectation, Model};

@@ -341,9 +341,9 @@ impl TrainConfig {
             upper_restarts: 3,
             // Kept by the arm pose alone (`grasp_pose`, as in the paper preset). Scoring the
             // gripper angle too where it opens (the held grip) was tried on the tuning dataset
-            // (seed 2, trials 5000–5009, training seeds 4–9): two-object seed 5 baseline /
-            // sampling 8/7 → 10/10, right-to-left seed 6 learning-based 9 → 3 of 10, every
-            // other model the same weights; not adopted.
+            // (seed 2, trials 5000–5009; two-object training seeds 4–9, right-to-left 4–6):
+            // two-object seed 5 baseline / sampling 8/7 → 10/10, right-to-left seed 6
+            // learning-based 9 → 3 of 10, every other model the same weights; not adopted.
             // The proportion loss on every 4th step (offset drawn per batch): the 30 frozen
             // primitives are most of a learning-based batch. Learning-based planner on the
             // tuning dataset (seed 2, trials 5000–5009, of 10), every step against 1 in 4:
