@@ -48,7 +48,16 @@ impl<'a> Mat<'a> {
     }
 }
 
-/// `c = a · b` (`accumulate`: `c += a · b`), `c` row-major `a.rows × b.cols`.
+/// The longest inner dimension one `gemm` call is given. `gemm` cuts a longer one into blocks
+/// sized from the CPU's L1 cache (at least 512), so every sum's order, and with it the last bits
+/// of every trained weight, would depend on the machine: the upper LSTM's weight gradients sum
+/// over all 6,336 steps of a quick batch, which an 8-way L1 (Zen 4) cuts into 13 blocks and a
+/// 12-way one (Zen 5) into 7. Cut here into blocks of this size and added up in order, a product
+/// gets the same bits on every machine.
+pub const K_BLOCK: usize = 512;
+
+/// `c = a · b` (`accumulate`: `c += a · b`), `c` row-major `a.rows × b.cols`; the inner
+/// dimension is summed in blocks of [`K_BLOCK`], in order.
 pub fn matmul(c: &mut [f32], a: Mat<'_>, b: Mat<'_>, accumulate: bool) {
     let (m, k, n) = (a.rows, a.cols, b.cols);
     assert_eq!(b.rows, k, "inner dimensions {k} and {}", b.rows);
@@ -64,31 +73,35 @@ pub fn matmul(c: &mut [f32], a: Mat<'_>, b: Mat<'_>, accumulate: bool) {
     }
     let (a_cs, a_rs) = a.strides();
     let (b_cs, b_rs) = b.strides();
-    // SAFETY: the asserts above (and in `Mat::new`) keep every index the strides reach,
-    // `(m − 1)·rs + (k − 1)·cs` and the like, inside the three slices; `c` is borrowed
-    // mutably, so it cannot alias `a` or `b`.
-    unsafe {
-        gemm::gemm(
-            m,
-            n,
-            k,
-            c.as_mut_ptr(),
-            1,
-            n as isize,
-            accumulate,
-            a.data.as_ptr(),
-            a_cs,
-            a_rs,
-            b.data.as_ptr(),
-            b_cs,
-            b_rs,
-            1.0,
-            1.0,
-            false,
-            false,
-            false,
-            gemm::Parallelism::None,
-        );
+    for k0 in (0..k).step_by(K_BLOCK) {
+        let kb = K_BLOCK.min(k - k0);
+        // SAFETY: the asserts above (and in `Mat::new`) keep every index the strides reach,
+        // `(m − 1)·rs + (k − 1)·cs` and the like, inside the three slices; the block starts
+        // `k0` columns into `a` and `k0` rows into `b` and reaches at most their column and
+        // row `k − 1`; `c` is borrowed mutably, so it cannot alias `a` or `b`.
+        unsafe {
+            gemm::gemm(
+                m,
+                n,
+                kb,
+                c.as_mut_ptr(),
+                1,
+                n as isize,
+                accumulate || k0 > 0,
+                a.data.as_ptr().offset(k0 as isize * a_cs),
+                a_cs,
+                a_rs,
+                b.data.as_ptr().offset(k0 as isize * b_rs),
+                b_cs,
+                b_rs,
+                1.0,
+                1.0,
+                false,
+                false,
+                false,
+                gemm::Parallelism::None,
+            );
+        }
     }
 }
 
@@ -139,5 +152,42 @@ mod tests {
                 assert!((g - 2.0 * w).abs() < 1e-5, "accumulated {g} vs {}", 2.0 * w);
             }
         }
+    }
+
+    /// Each block's sum, one fused multiply-add per step in order, added to the blocks before:
+    /// nothing in it depends on the CPU's caches.
+    fn blockwise(a: &[f32], b: &[f32], m: usize, k: usize, n: usize) -> Vec<f32> {
+        let mut c = vec![0.0f32; m * n];
+        for i in 0..m {
+            for j in 0..n {
+                for k0 in (0..k).step_by(K_BLOCK) {
+                    let mut acc = 0.0f32;
+                    for p in k0..(k0 + K_BLOCK).min(k) {
+                        acc = a[i * k + p].mul_add(b[p * n + j], acc);
+                    }
+                    c[i * n + j] = if k0 == 0 { acc } else { c[i * n + j] + acc };
+                }
+            }
+        }
+        c
+    }
+
+    #[test]
+    fn a_long_inner_dimension_is_summed_in_fixed_blocks_on_every_machine() {
+        // The upper LSTM's weight-gradient shape: a layer's inputs and hidden state by its four
+        // gates, summed over far more steps than one block.
+        let (m, k, n) = (53, 3 * K_BLOCK + 100, 128);
+        let a: Vec<f32> = (0..m * k).map(|v| (v as f32 * 0.37).sin()).collect();
+        let b: Vec<f32> = (0..k * n).map(|v| (v as f32 * 0.11).cos()).collect();
+        let want = blockwise(&a, &b, m, k, n);
+        let at = transpose(&a, m, k);
+        let mut c = vec![9.0; m * n];
+        matmul(&mut c, Mat::t(&at, k, m), Mat::new(&b, k, n), false);
+        let differ = c
+            .iter()
+            .zip(&want)
+            .filter(|(g, w)| g.to_bits() != w.to_bits())
+            .count();
+        assert_eq!(differ, 0, "{differ} of {} sums differ in their bits", m * n);
     }
 }
