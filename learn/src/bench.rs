@@ -234,18 +234,30 @@ pub fn median_p99(samples: &mut [f64]) -> (f64, f64) {
     (pick(0.5), pick(0.99))
 }
 
-/// The CPU's model name (Linux `/proc/cpuinfo`), to print beside every figure; `unknown CPU`
-/// elsewhere.
+/// The CPU's model name with its family and model numbers (Linux `/proc/cpuinfo`), to print
+/// beside every figure, e.g. `AMD EPYC (family 26, model 2)`: virtual machines often show only
+/// the vendor's line name, and the numbers tell its generations apart (AMD family 25 is Zen 3
+/// and 4, 26 Zen 5). `unknown CPU` elsewhere.
 pub fn cpu_model() -> String {
     std::fs::read_to_string("/proc/cpuinfo")
         .ok()
-        .and_then(|info| {
-            info.lines()
-                .find(|l| l.starts_with("model name"))
-                .and_then(|l| l.split_once(':'))
-                .map(|(_, name)| name.trim().to_string())
-        })
+        .and_then(|info| cpu_model_in(&info))
         .unwrap_or_else(|| "unknown CPU".into())
+}
+
+/// [`cpu_model`] from the text of `/proc/cpuinfo` (its first processor).
+fn cpu_model_in(info: &str) -> Option<String> {
+    let field = |key: &str| {
+        info.lines()
+            .find(|l| l.split_once(':').is_some_and(|(k, _)| k.trim() == key))
+            .and_then(|l| l.split_once(':'))
+            .map(|(_, v)| v.trim().to_string())
+    };
+    let name = field("model name")?;
+    Some(match (field("cpu family"), field("model")) {
+        (Some(family), Some(model)) => format!("{name} (family {family}, model {model})"),
+        _ => name,
+    })
 }
 
 /// Runs `f` with flush-to-zero (subnormal results become 0) and denormals-are-zero (subnormal
@@ -296,4 +308,25 @@ pub fn fnv1a(hash: u64, bytes: &[u8]) -> u64 {
     bytes.iter().fold(hash, |h, &b| {
         (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3)
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_cpu_is_named_with_its_family_and_model() {
+        let info = "processor\t: 0\nvendor_id\t: AuthenticAMD\ncpu family\t: 26\nmodel\t\t: 2\n\
+                    model name\t: AMD EPYC\nstepping\t: 1\n\nprocessor\t: 1\ncpu family\t: 99\n";
+        assert_eq!(
+            cpu_model_in(info).as_deref(),
+            Some("AMD EPYC (family 26, model 2)")
+        );
+        // Without the numbers (another kernel's format) the name alone; without a name, none.
+        assert_eq!(
+            cpu_model_in("model name : Some CPU\n").as_deref(),
+            Some("Some CPU")
+        );
+        assert_eq!(cpu_model_in("cpu family : 6\n"), None);
+    }
 }
