@@ -53,7 +53,8 @@ impl<'a> Mat<'a> {
 /// of every trained weight, would depend on the machine: the upper LSTM's weight gradients sum
 /// over all 6,336 steps of a quick batch, which an 8-way L1 (Zen 4) cuts into 13 blocks and a
 /// 12-way one (Zen 5) into 7. Cut here into blocks of this size and added up in order, a product
-/// gets the same bits on every machine.
+/// no longer depends on the cache (`gemm` then never splits a block; its AVX-512 kernels are
+/// off, so every x86 machine with AVX2 and FMA runs the same kernel).
 pub const K_BLOCK: usize = 512;
 
 /// `c = a · b` (`accumulate`: `c += a · b`), `c` row-major `a.rows × b.cols`; the inner
