@@ -66,6 +66,14 @@ pub struct TrainConfig {
     pub std_floor: f32,
     /// Std of Gaussian noise added to normalised network inputs during training.
     pub input_noise: f32,
+    /// Std, rad, of an offset added to the gripper angle of the plan in the baseline lower
+    /// MLP's training inputs (the follower state and the target leader command stay as
+    /// recorded). A grasped object, not the plan, sets where the fingers stop, and an execution
+    /// object of another size stops them elsewhere than the plan says: with it the network
+    /// learns the demonstrated leader command from the follower's own gripper angle and
+    /// torque rather than from the plan's angle. 0: off; no effect without a joint named
+    /// [`crate::gripper::GRIPPER_JOINT`].
+    pub plan_gripper_noise: f32,
     /// Upper LSTMs train on their own predictions, as they run in closed loop: the recorded
     /// state is read every `rollout_steps` model steps and in between the LSTM is fed the
     /// state it predicted; the loss also scores the drift. 0 or 1: teacher forcing (every
@@ -198,6 +206,17 @@ impl TrainConfig {
             // sampling-based trials 5000–5009).
             std_floor: 0.05,
             input_noise: 0.1,
+            // A grip held by the plan's gripper angle fails with an object of another size:
+            // the demo's seed-1 two-object baseline planned the held angle 0.55–0.60 rad
+            // (demonstrated 0.51) while the smaller execution cylinder stopped the fingers at
+            // 0.43–0.45, so its position channel pulled the grip open against the commanded
+            // squeeze and 14 of 20 trials dropped block A. Trained with this offset the lower
+            // MLP commands the follower's angle in a hold whatever the plan's (plan 0.12 rad
+            // open: 0.50–0.52 against the demonstrated 0.51–0.52; without it 0.62–0.64).
+            // Tuning models (trials 5000–5009, baseline of 10; training seeds 4–6 on the demo
+            // recording of seed 1, 4–6 on that of seed 2): two-object 29/30 → 30/30 and
+            // 23/30 → 23/30, right-to-left (seeds 4, 5 on seed 1's) 20/20 → 20/20.
+            plan_gripper_noise: 0.05,
             // The upper LSTMs run on their own plan, re-anchored to the follower every 32 model
             // steps (1.28 s), and train that way. Teacher-forced, their one-step error beat
             // persistence 10-fold, but fed their own predictions they drifted up to 1.2 rad
@@ -439,6 +458,18 @@ impl TrainConfig {
                 reason: "must be in [0, 0.9]",
             });
         }
+        for (field, v) in [
+            ("input_noise", self.input_noise),
+            ("plan_gripper_noise", self.plan_gripper_noise),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return Err(Config {
+                    field,
+                    value: v.to_string(),
+                    reason: "must be finite and ≥ 0",
+                });
+            }
+        }
         if !(self.segment_overlap >= 0.0 && self.segment_overlap.is_finite()) {
             return Err(Config {
                 field: "segment_overlap",
@@ -454,5 +485,24 @@ impl TrainConfig {
             });
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_negative_or_non_finite_noise_is_refused_by_name() {
+        for bad in [-0.01, f32::NAN, f32::INFINITY] {
+            let cfg = TrainConfig {
+                plan_gripper_noise: bad,
+                ..TrainConfig::quick()
+            };
+            let err = cfg.validate().expect_err("refused").to_string();
+            assert!(err.contains("plan_gripper_noise"), "{err}");
+        }
+        assert!(TrainConfig::quick().validate().is_ok());
+        assert!(TrainConfig::paper().validate().is_ok());
     }
 }

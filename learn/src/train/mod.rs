@@ -29,6 +29,7 @@ pub use config::{LstmSize, MlpSize, TrainConfig, UpperSelection};
 pub use fit::Curve;
 
 use crate::error::LearnError;
+use crate::lower_target::LowerTarget;
 use crate::model::{
     names, DatasetInfo, EpisodeRoles, HeldOutError, Library, LibraryRef, Manifest, Model,
     TensorStore, FORMAT_VERSION,
@@ -155,6 +156,36 @@ fn noisy(
     v
 }
 
+/// Moves channel `c` of every plan state in lower-MLP rows `x` (`[F(t), F̂(t+D), …]`, `d`
+/// values each, normalised) by one draw of std `sigma` per row, and the row's target in `y`
+/// with it where the target is taken over the plan ([`LowerTarget::FromPlan`]), so that the
+/// target stays the recorded leader command: the network learns that command whatever the
+/// plan says on that channel, from the follower state beside it.
+fn offset_plan_channel(
+    x: &mut [f32],
+    y: &mut [f32],
+    c: usize,
+    sigma: f32,
+    d: usize,
+    target: LowerTarget,
+    rng: &mut NoiseRng,
+) {
+    if sigma.is_nan() || sigma <= 0.0 || d == 0 {
+        return;
+    }
+    let row = x.len() / (y.len() / d).max(1);
+    for (r, out) in x.chunks_mut(row).zip(y.chunks_mut(d)) {
+        let z: f32 = StandardNormal.sample(rng);
+        let delta = sigma * z;
+        for state in r[d..].chunks_mut(d) {
+            state[c] += delta;
+        }
+        if target == LowerTarget::FromPlan {
+            out[c] -= delta;
+        }
+    }
+}
+
 /// Seconds the upper LSTM runs on its own predictions in the held-out free-run check.
 const FREE_RUN_S: f64 = 1.0;
 /// Row name of that check in the held-out table.
@@ -214,12 +245,30 @@ impl Ctx<'_> {
         dev: &Device,
         rng: Option<&mut NoiseRng>,
     ) -> Tensor<1> {
+        self.lower_loss_offset(m, at, dev, rng, None)
+    }
+
+    /// [`Self::lower_loss`] with the plan's gripper angle (state channel `plan_gripper`)
+    /// offset by `TrainConfig::plan_gripper_noise` ([`offset_plan_channel`]).
+    fn lower_loss_offset(
+        &self,
+        m: &MlpNet,
+        at: &[SampleAt],
+        dev: &Device,
+        mut rng: Option<&mut NoiseRng>,
+        plan_gripper: Option<usize>,
+    ) -> Tensor<1> {
         let p = self.data;
         let (mut x, mut y) = (Vec::new(), Vec::new());
         p.lower_batch(at, &mut x, &mut y);
         let (b, d) = (at.len(), p.dim);
         let row = (1 + p.horizon) * d;
-        let x = matrix(noisy(x, self.cfg.input_noise, rng, row, d), b, row, dev);
+        let mut x = noisy(x, self.cfg.input_noise, rng.as_deref_mut(), row, d);
+        if let (Some(c), Some(rng)) = (plan_gripper, rng) {
+            let sigma = self.cfg.plan_gripper_noise / p.norm.std[c];
+            offset_plan_channel(&mut x, &mut y, c, sigma, d, p.lower_target, rng);
+        }
+        let x = matrix(x, b, row, dev);
         mse(m.forward(x, self.cfg.activation), matrix(y, b, d, dev))
     }
 
@@ -614,7 +663,9 @@ fn train_task(
         seed(2),
         &prepared.target_steps,
         None,
-        Ctx::lower_loss,
+        |c: &Ctx<'_>, m: &MlpNet, at: &[SampleAt], dev: &Device, rng: Option<&mut NoiseRng>| {
+            c.lower_loss_offset(m, at, dev, rng, gripper_joint)
+        },
         &ctx.bar,
     )?;
     ctx.curves.push(curve);
@@ -868,6 +919,43 @@ mod tests {
         );
         assert_eq!(p("/d/models/task/seed-2", "/d/libs/p"), "../../../libs/p");
         assert_eq!(p("out/task", "out/primitives"), "../primitives");
+    }
+
+    #[test]
+    fn a_plan_offset_moves_the_plan_and_its_target_but_not_the_follower_state() {
+        // Two rows of [F(t), plan 1, plan 2], states of d = 3 values; channel 1 offset.
+        let d = 3;
+        let x0: Vec<f32> = (0..18).map(|v| v as f32).collect();
+        let y0 = vec![0.5f32; 6];
+        for target in [LowerTarget::FromPlan, LowerTarget::Leader] {
+            let (mut x, mut y) = (x0.clone(), y0.clone());
+            let mut rng = NoiseRng::seed_from_u64(7);
+            offset_plan_channel(&mut x, &mut y, 1, 0.3, d, target, &mut rng);
+            for r in 0..2 {
+                let at = |v: &[f32], s: usize, c: usize| v[r * 9 + s * d + c];
+                let delta = at(&x, 1, 1) - at(&x0, 1, 1);
+                assert!(delta.abs() > 1e-4, "row {r} not moved");
+                assert_eq!(
+                    at(&x, 2, 1) - at(&x0, 2, 1),
+                    delta,
+                    "both plan states move together"
+                );
+                for c in 0..d {
+                    assert_eq!(at(&x, 0, c), at(&x0, 0, c), "follower state untouched");
+                }
+                assert_eq!(at(&x, 1, 0), at(&x0, 1, 0), "other channels untouched");
+                let moved = y[r * d + 1] - y0[r * d + 1];
+                let want = if target == LowerTarget::FromPlan {
+                    -delta
+                } else {
+                    0.0
+                };
+                assert!(
+                    (moved - want).abs() < 1e-6,
+                    "{target:?}: target moved {moved}"
+                );
+            }
+        }
     }
 
     #[test]
