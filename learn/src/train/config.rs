@@ -212,7 +212,7 @@ impl TrainConfig {
             // 0.43–0.45, so its position channel pulled the grip open against the commanded
             // squeeze and 14 of 20 trials dropped block A. Trained with this offset the lower
             // MLP commands the follower's angle in a hold whatever the plan's (plan 0.12 rad
-            // open: 0.50–0.52 against the demonstrated 0.51–0.52; without it 0.62–0.64).
+            // open: 0.49–0.52 against the demonstrated 0.51–0.52; without it 0.62–0.64).
             // Tuning models (trials 5000–5009, baseline of 10; training seeds 4–6 on the demo
             // recording of seed 1, 4–6 on that of seed 2): two-object 29/30 → 30/30 and
             // 23/30 → 23/30, right-to-left (seeds 4, 5 on seed 1's) 20/20 → 20/20.
