@@ -156,8 +156,8 @@ fn noisy(
     v
 }
 
-/// Moves channel `c` of every plan state in lower-MLP rows `x` (`[F(t), F̂(t+D), …]`, `d`
-/// values each, normalised) by one draw of std `sigma` per row, and the row's target in `y`
+/// Moves channel `c` of every plan state in lower-MLP rows `x` of `row` values
+/// (`[F(t), F̂(t+D), …]`, states of `d` values, normalised) by one draw of std `sigma` per row, and the row's target in `y`
 /// with it where the target is taken over the plan ([`LowerTarget::FromPlan`]), so that the
 /// target stays the recorded leader command: the network learns that command whatever the
 /// plan says on that channel, from the follower state beside it.
@@ -166,14 +166,13 @@ fn offset_plan_channel(
     y: &mut [f32],
     c: usize,
     sigma: f32,
-    d: usize,
+    (row, d): (usize, usize),
     target: LowerTarget,
     rng: &mut NoiseRng,
 ) {
     if sigma.is_nan() || sigma <= 0.0 || d == 0 {
         return;
     }
-    let row = x.len() / (y.len() / d).max(1);
     for (r, out) in x.chunks_mut(row).zip(y.chunks_mut(d)) {
         let z: f32 = StandardNormal.sample(rng);
         let delta = sigma * z;
@@ -266,7 +265,7 @@ impl Ctx<'_> {
         let mut x = noisy(x, self.cfg.input_noise, rng.as_deref_mut(), row, d);
         if let (Some(c), Some(rng)) = (plan_gripper, rng) {
             let sigma = self.cfg.plan_gripper_noise / p.norm.std[c];
-            offset_plan_channel(&mut x, &mut y, c, sigma, d, p.lower_target, rng);
+            offset_plan_channel(&mut x, &mut y, c, sigma, (row, d), p.lower_target, rng);
         }
         let x = matrix(x, b, row, dev);
         mse(m.forward(x, self.cfg.activation), matrix(y, b, d, dev))
@@ -930,7 +929,7 @@ mod tests {
         for target in [LowerTarget::FromPlan, LowerTarget::Leader] {
             let (mut x, mut y) = (x0.clone(), y0.clone());
             let mut rng = NoiseRng::seed_from_u64(7);
-            offset_plan_channel(&mut x, &mut y, 1, 0.3, d, target, &mut rng);
+            offset_plan_channel(&mut x, &mut y, 1, 0.3, (9, d), target, &mut rng);
             for r in 0..2 {
                 let at = |v: &[f32], s: usize, c: usize| v[r * 9 + s * d + c];
                 let delta = at(&x, 1, 1) - at(&x0, 1, 1);
