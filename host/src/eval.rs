@@ -63,6 +63,8 @@ pub struct TrialResult {
     pub detail: String,
     /// Largest distance of an object's centre from its zone centre at the end, m.
     pub placement_error_m: f64,
+    /// Where each object with a zone ended, its centre less the zone's centre (x, y), m.
+    pub zone_offsets: Vec<ZoneOffset>,
     /// Seconds of autonomous execution (after the safe start).
     pub duration_s: f64,
     /// Largest |τ| (reaction-torque estimate) over the follower's joints, N·m.
@@ -77,6 +79,17 @@ pub struct TrialResult {
     pub plan_errors: u64,
     /// Servo ticks in which the virtual leader was slowed to its speed limit.
     pub slowed_ticks: u64,
+}
+
+/// Where one object ended, relative to its target zone.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ZoneOffset {
+    /// Object name (task file).
+    pub object: String,
+    /// Object centre less zone centre along the follower base's x (forward), m.
+    pub dx_m: f64,
+    /// Object centre less zone centre along the follower base's y (left), m.
+    pub dy_m: f64,
 }
 
 /// Proportions over one trial, for plots: (time s, one weight per primitive) per update.
@@ -373,6 +386,7 @@ async fn trial(
         outcome: String::new(),
         detail: String::new(),
         placement_error_m: f64::NAN,
+        zone_offsets: Vec::new(),
         duration_s: 0.0,
         peak_torque_nm: 0.0,
         peak_gripper_torque_nm: 0.0,
@@ -424,18 +438,24 @@ async fn trial(
     // Judge the scene before the follower lets go of it (and, after a fault, before the
     // rig runs on).
     let verdict = rig.handle.outcome();
-    result.placement_error_m = rig.handle.with_world(|w| {
+    result.zone_offsets = rig.handle.with_world(|w| {
         task.targets
             .iter()
             .filter_map(|z| {
                 let o = w.objects().iter().find(|o| o.name == z.object)?;
-                Some(
-                    ((o.position.x - z.center[0]).powi(2) + (o.position.y - z.center[1]).powi(2))
-                        .sqrt(),
-                )
+                Some(ZoneOffset {
+                    object: z.object.clone(),
+                    dx_m: o.position.x - z.center[0],
+                    dy_m: o.position.y - z.center[1],
+                })
             })
-            .fold(0.0, f64::max)
+            .collect()
     });
+    result.placement_error_m = result
+        .zone_offsets
+        .iter()
+        .map(|o| (o.dx_m.powi(2) + o.dy_m.powi(2)).sqrt())
+        .fold(0.0, f64::max);
     match (&run, verdict) {
         (Err(e), _) => {
             result.outcome = match e {

@@ -63,6 +63,19 @@ fn trials_at_once_are_the_trials_one_at_a_time() {
     }
     assert_eq!(got[0].len(), 3);
     assert_eq!(got[0], got[1], "--jobs 3 changed a trial");
+    // Every trial says where the task's one object ended against its zone, and the placement
+    // error is that offset's length.
+    for t in &got[0] {
+        let z = t["zone_offsets"].as_array().expect("zone offsets");
+        assert_eq!(z.len(), 1, "{t}");
+        assert_eq!(z[0]["object"], "sponge", "{t}");
+        let (dx, dy) = (
+            z[0]["dx_m"].as_f64().unwrap(),
+            z[0]["dy_m"].as_f64().unwrap(),
+        );
+        let err = t["placement_error_m"].as_f64().unwrap();
+        assert!((dx.hypot(dy) - err).abs() < 1e-12, "{t}");
+    }
 }
 
 #[test]
