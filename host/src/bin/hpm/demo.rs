@@ -494,6 +494,27 @@ fn library_section(
     Ok(s)
 }
 
+/// Each object's mean end offset from its zone centre over `trials`, as
+/// `name (+x, +y)` in m, objects in the task's order.
+fn mean_zone_offsets(trials: &[host::eval::TrialResult]) -> String {
+    let mut sums: Vec<(&str, f64, f64, usize)> = Vec::new();
+    for o in trials.iter().flat_map(|t| &t.zone_offsets) {
+        match sums.iter_mut().find(|s| s.0 == o.object) {
+            Some(s) => {
+                s.1 += o.dx_m;
+                s.2 += o.dy_m;
+                s.3 += 1;
+            }
+            None => sums.push((&o.object, o.dx_m, o.dy_m, 1)),
+        }
+    }
+    let parts: Vec<String> = sums
+        .iter()
+        .map(|(name, x, y, n)| format!("{name} ({:+.3}, {:+.3})", x / *n as f64, y / *n as f64))
+        .collect();
+    parts.join("; ")
+}
+
 /// Task names of the episodes a dataset folder already holds (none if it does not exist).
 fn existing_episodes(dir: &Path) -> Vec<String> {
     match dataset::Dataset::open(dir) {
@@ -592,9 +613,9 @@ fn report_markdown(
     let _ = writeln!(s, "## Failure modes\n");
     let _ = writeln!(
         s,
-        "| task | planner | outcomes | mean placement error (m) | mean planner update (µs) |"
+        "| task | planner | outcomes | mean placement error (m) | mean end offset from the zone centre (x, y; m) | mean planner update (µs) |"
     );
-    let _ = writeln!(s, "|---|---|---|---|---|");
+    let _ = writeln!(s, "|---|---|---|---|---|---|");
     for r in reports {
         let mut counts: Vec<(String, usize)> = Vec::new();
         for t in &r.results {
@@ -607,6 +628,7 @@ fn report_markdown(
         let n = r.results.len().max(1) as f64;
         let err: f64 = r.results.iter().map(|t| t.placement_error_m).sum::<f64>() / n;
         let plan: f64 = r.results.iter().map(|t| t.plan_mean_us).sum::<f64>() / n;
+        let offsets = mean_zone_offsets(&r.results);
         let model = Path::new(&r.model)
             .file_name()
             .map(|f| f.to_string_lossy().into_owned())
@@ -615,7 +637,7 @@ fn report_markdown(
             .unwrap_or_default();
         let _ = writeln!(
             s,
-            "| {} | {}{model} | {} | {err:.3} | {plan:.0} |",
+            "| {} | {}{model} | {} | {err:.3} | {offsets} | {plan:.0} |",
             r.task,
             r.planner,
             outcomes.join(", ")
@@ -643,4 +665,49 @@ fn report_markdown(
          --dataset …`), each cell's JSON report under `eval/`, the models under `{models_dir}`."
     );
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use host::eval::{TrialResult, ZoneOffset};
+
+    fn trial(offsets: &[(&str, f64, f64)]) -> TrialResult {
+        TrialResult {
+            index: 0,
+            seed: 0,
+            success: true,
+            outcome: "success".into(),
+            detail: String::new(),
+            placement_error_m: 0.0,
+            zone_offsets: offsets
+                .iter()
+                .map(|&(object, dx_m, dy_m)| ZoneOffset {
+                    object: object.into(),
+                    dx_m,
+                    dy_m,
+                })
+                .collect(),
+            duration_s: 0.0,
+            peak_torque_nm: 0.0,
+            peak_gripper_torque_nm: 0.0,
+            plan_mean_us: 0.0,
+            plan_max_us: 0.0,
+            plan_errors: 0,
+            slowed_ticks: 0,
+        }
+    }
+
+    #[test]
+    fn zone_offsets_are_averaged_per_object_in_the_task_order() {
+        let trials = [
+            trial(&[("block-a", 0.01, -0.04), ("block-b", 0.0, 0.02)]),
+            trial(&[("block-a", 0.03, -0.02), ("block-b", 0.002, 0.0)]),
+        ];
+        assert_eq!(
+            mean_zone_offsets(&trials),
+            "block-a (+0.020, -0.030); block-b (+0.001, +0.010)"
+        );
+        assert_eq!(mean_zone_offsets(&[]), "");
+    }
 }
