@@ -355,9 +355,15 @@ impl TrainConfig {
             // The upper LSTM's plan at a grasp differs by training seed by more than a grasp
             // tolerates: the demo's two-object models of training seeds 1, 2, 3 planned the
             // first grasp 0.09, 0.05 and 0.004 rad off on joint 1 and placed both objects in
-            // 2, 20 and 20 of 20 baseline trials. Three runs, the best-scored kept: about
-            // 5 min more per task on two cores (the quick upper LSTM trains in ~2.5 min).
-            upper_restarts: 3,
+            // 2, 20 and 20 of 20 baseline trials. Five runs, the best-scored kept (a run
+            // takes ~30 s for two-object on two cores). Two-object tuning models (training
+            // seeds 4–10 on the demo recording of seed 1, trials 5000–5009, of 10), three runs
+            // against five: baseline 65/70 → 70/70, sampling-based 61/70 → 69/70. Four of the
+            // seven kept a fourth or fifth run; their block A had ended 3–4 cm off its zone
+            // centre on every trial (seeds 6, 7: short, 10: past), with five runs within 2.4 cm
+            // (seed 6: sampling-based 4 → 9, seed 10: baseline 7 → 10). Right-to-left seeds 4, 5
+            // keep their first run: the same model.
+            upper_restarts: 5,
             // Kept by the arm pose alone (`grasp_pose`, as in the paper preset). Scoring the
             // gripper angle too where it opens (the held grip) was tried on the tuning dataset
             // (seed 2, trials 5000–5009; two-object training seeds 4–9, right-to-left 4–6):
