@@ -37,9 +37,12 @@ fn train_save_load_and_run_every_planner() {
     assert_eq!(report.decimation, 40, "1 kHz servo, 40 ms model period");
     // Two episodes of one task: the second is held out, primitives come from the first.
     assert_eq!(report.primitives, 4);
-    // Upper LSTM (three runs in the quick preset), baseline, primitives, L-to-F, learning-based.
-    assert_eq!(report.networks.len(), 3 + 1 + 4 + 1 + 1);
-    assert_eq!(report.upper_scores.len(), 3);
+    // Upper LSTM (every run of the quick preset's), baseline, primitives, L-to-F,
+    // learning-based.
+    let runs = quick().upper_restarts;
+    assert!(runs > 1, "the quick preset compares upper-LSTM runs");
+    assert_eq!(report.networks.len(), runs + 1 + 4 + 1 + 1);
+    assert_eq!(report.upper_scores.len(), runs);
     let best = report
         .upper_scores
         .iter()
@@ -54,7 +57,7 @@ fn train_save_load_and_run_every_planner() {
     assert!(report
         .networks
         .iter()
-        .any(|n| n.name == "upper (restart 3)"));
+        .any(|n| n.name == format!("upper (restart {runs})")));
     for n in &report.networks {
         assert!(n.final_train.is_finite(), "{}: {}", n.name, n.final_train);
     }
