@@ -81,6 +81,29 @@ pub struct TrialResult {
     pub slowed_ticks: u64,
 }
 
+impl TrialResult {
+    /// Trial `index` with `seed` before it runs: no outcome yet, a NaN placement error and
+    /// every counter at zero.
+    pub fn pending(index: usize, seed: u64) -> TrialResult {
+        TrialResult {
+            index,
+            seed,
+            success: false,
+            outcome: String::new(),
+            detail: String::new(),
+            placement_error_m: f64::NAN,
+            zone_offsets: Vec::new(),
+            duration_s: 0.0,
+            peak_torque_nm: 0.0,
+            peak_gripper_torque_nm: 0.0,
+            plan_mean_us: 0.0,
+            plan_max_us: 0.0,
+            plan_errors: 0,
+            slowed_ticks: 0,
+        }
+    }
+}
+
 /// Where one object ended, relative to its target zone.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ZoneOffset {
@@ -379,22 +402,7 @@ async fn trial(
     exec.set_hold(config.hold);
     // A fault leaves the rig held at its tick until we stop the boards: judge the scene first.
     exec.defer_stop_on_fault();
-    let mut result = TrialResult {
-        index,
-        seed: options.seed,
-        success: false,
-        outcome: String::new(),
-        detail: String::new(),
-        placement_error_m: f64::NAN,
-        zone_offsets: Vec::new(),
-        duration_s: 0.0,
-        peak_torque_nm: 0.0,
-        peak_gripper_torque_nm: 0.0,
-        plan_mean_us: 0.0,
-        plan_max_us: 0.0,
-        plan_errors: 0,
-        slowed_ticks: 0,
-    };
+    let mut result = TrialResult::pending(index, options.seed);
     let ticks = (task.duration * frame_hz).round() as usize;
     let mut episode = writer.map(|w| w.begin_episode(&task.name));
     let (mut f, mut l, mut c) = (Vec::new(), Vec::new(), Vec::new());

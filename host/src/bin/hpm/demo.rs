@@ -674,12 +674,6 @@ mod tests {
 
     fn trial(offsets: &[(&str, f64, f64)]) -> TrialResult {
         TrialResult {
-            index: 0,
-            seed: 0,
-            success: true,
-            outcome: "success".into(),
-            detail: String::new(),
-            placement_error_m: 0.0,
             zone_offsets: offsets
                 .iter()
                 .map(|&(object, dx_m, dy_m)| ZoneOffset {
@@ -688,13 +682,7 @@ mod tests {
                     dy_m,
                 })
                 .collect(),
-            duration_s: 0.0,
-            peak_torque_nm: 0.0,
-            peak_gripper_torque_nm: 0.0,
-            plan_mean_us: 0.0,
-            plan_max_us: 0.0,
-            plan_errors: 0,
-            slowed_ticks: 0,
+            ..TrialResult::pending(0, 0)
         }
     }
 
