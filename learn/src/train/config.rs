@@ -356,13 +356,14 @@ impl TrainConfig {
             // tolerates: the demo's two-object models of training seeds 1, 2, 3 planned the
             // first grasp 0.09, 0.05 and 0.004 rad off on joint 1 and placed both objects in
             // 2, 20 and 20 of 20 baseline trials. Five runs, the best-scored kept (a run
-            // takes ~30 s for two-object on two cores). Two-object tuning models (training
+            // takes 30–50 s for two-object on two cores). Two-object tuning models (training
             // seeds 4–10 on the demo recording of seed 1, trials 5000–5009, of 10), three runs
             // against five: baseline 65/70 → 70/70, sampling-based 61/70 → 69/70. Four of the
-            // seven kept a fourth or fifth run; their block A had ended 3–4 cm off its zone
-            // centre on every trial (seeds 6, 7: short, 10: past), with five runs within 2.4 cm
-            // (seed 6: sampling-based 4 → 9, seed 10: baseline 7 → 10). Right-to-left seeds 4, 5
-            // keep their first run: the same model.
+            // seven kept a fourth or fifth run; three of those had placed block A 3–4 cm off
+            // its zone centre on every trial (seeds 6, 7: short, 10: past), with five runs
+            // within 2.4 cm (seed 6: sampling-based 4 → 9, seed 10: baseline 7 → 10).
+            // Right-to-left seeds 4, 5 keep their first run: the same model. Seeds 11–16,
+            // trained after this choice: baseline 49/60, sampling-based 55/60.
             upper_restarts: 5,
             // Kept by the arm pose alone (`grasp_pose`, as in the paper preset). Scoring the
             // gripper angle too where it opens (the held grip) was tried on the tuning dataset
