@@ -14,6 +14,7 @@ use hil_mock::success::{Failure, Outcome};
 use hil_mock::task::Task;
 use learn::model::{Model, PlannerKind};
 use learn::planner::SamplingConfig;
+use protocol::JointCommand;
 use robot::Robot;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -65,6 +66,10 @@ pub struct TrialResult {
     pub placement_error_m: f64,
     /// Where each object with a zone ended, its centre less the zone's centre (x, y), m.
     pub zone_offsets: Vec<ZoneOffset>,
+    /// How closely each follower arm joint followed its commanded angle (the virtual
+    /// leader's), in the state's joint order; the gripper, which stops on what it squeezes,
+    /// is left out.
+    pub tracking: Vec<JointTracking>,
     /// Seconds of autonomous execution (after the safe start).
     pub duration_s: f64,
     /// Largest |τ| (reaction-torque estimate) over the follower's joints, N·m.
@@ -93,6 +98,7 @@ impl TrialResult {
             detail: String::new(),
             placement_error_m: f64::NAN,
             zone_offsets: Vec::new(),
+            tracking: Vec::new(),
             duration_s: 0.0,
             peak_torque_nm: 0.0,
             peak_gripper_torque_nm: 0.0,
@@ -113,6 +119,64 @@ pub struct ZoneOffset {
     pub dx_m: f64,
     /// Object centre less zone centre along the follower base's y (left), m.
     pub dy_m: f64,
+}
+
+/// How closely one follower joint followed its commanded angle over a trial (every servo
+/// tick of the autonomous execution).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct JointTracking {
+    /// Joint name (robot file).
+    pub joint: String,
+    /// RMS of the follower's angle less its commanded angle, rad.
+    pub rms_rad: f64,
+    /// Largest |follower angle − commanded angle|, rad.
+    pub max_rad: f64,
+}
+
+/// Accumulates [`JointTracking`] tick by tick.
+#[derive(Debug, Clone)]
+struct TrackingAcc {
+    sum_sq: Vec<f64>,
+    max: Vec<f64>,
+    ticks: usize,
+}
+
+impl TrackingAcc {
+    fn new(joints: usize) -> TrackingAcc {
+        TrackingAcc {
+            sum_sq: vec![0.0; joints],
+            max: vec![0.0; joints],
+            ticks: 0,
+        }
+    }
+
+    /// One tick: the follower's angles and their commanded angles, rad.
+    fn add(&mut self, theta: &[f32], command: &[JointCommand]) {
+        for (k, (t, c)) in theta.iter().zip(command).enumerate() {
+            let e = f64::from(t - c.position);
+            self.sum_sq[k] += e * e;
+            self.max[k] = self.max[k].max(e.abs());
+        }
+        self.ticks += 1;
+    }
+
+    /// Per joint but `skip`, named by `names` (none before the first tick).
+    fn finish(&self, names: &[String], skip: Option<usize>) -> Vec<JointTracking> {
+        if self.ticks == 0 {
+            return Vec::new();
+        }
+        names
+            .iter()
+            .zip(self.sum_sq.iter().zip(&self.max))
+            .enumerate()
+            .filter(|(k, _)| Some(*k) != skip)
+            .map(|(_, (joint, (sq, max)))| JointTracking {
+                joint: joint.clone(),
+                rms_rad: (sq / self.ticks as f64).sqrt(),
+                max_rad: *max,
+            })
+            .collect()
+    }
 }
 
 /// Proportions over one trial, for plots: (time s, one weight per primitive) per update.
@@ -407,11 +471,13 @@ async fn trial(
     let mut episode = writer.map(|w| w.begin_episode(&task.name));
     let (mut f, mut l, mut c) = (Vec::new(), Vec::new(), Vec::new());
     let mut done = 0usize;
+    let mut tracking = TrackingAcc::new(layout.names.len());
     let run: Result<(), crate::error::HostError> = async {
         exec.engage(EngageOptions::default()).await?;
         while done < ticks {
             exec.cycle(true).await?;
             let follower = &exec.links.follower;
+            tracking.add(&follower.theta, &exec.coupling.follower_cmd);
             for (k, t) in follower.tau.iter().enumerate() {
                 result.peak_torque_nm = result.peak_torque_nm.max(t.abs());
                 if Some(k) == gripper {
@@ -443,6 +509,7 @@ async fn trial(
     }
     .await;
     result.duration_s = done as f64 / frame_hz;
+    result.tracking = tracking.finish(&layout.names, gripper);
     // Judge the scene before the follower lets go of it (and, after a fault, before the
     // rig runs on).
     let verdict = rig.handle.outcome();

@@ -515,6 +515,25 @@ fn mean_zone_offsets(trials: &[host::eval::TrialResult]) -> String {
     parts.join("; ")
 }
 
+/// The arm joint that followed its command least closely over `trials` (largest mean RMS of
+/// follower angle less commanded angle), as `name 0.000` in rad.
+fn worst_tracking(trials: &[host::eval::TrialResult]) -> String {
+    let mut sums: Vec<(&str, f64, usize)> = Vec::new();
+    for j in trials.iter().flat_map(|t| &t.tracking) {
+        match sums.iter_mut().find(|s| s.0 == j.joint) {
+            Some(s) => {
+                s.1 += j.rms_rad;
+                s.2 += 1;
+            }
+            None => sums.push((&j.joint, j.rms_rad, 1)),
+        }
+    }
+    sums.iter()
+        .map(|(name, sum, n)| (*name, sum / *n as f64))
+        .max_by(|a, b| a.1.total_cmp(&b.1))
+        .map_or_else(String::new, |(name, rms)| format!("{name} {rms:.3}"))
+}
+
 /// Task names of the episodes a dataset folder already holds (none if it does not exist).
 fn existing_episodes(dir: &Path) -> Vec<String> {
     match dataset::Dataset::open(dir) {
@@ -613,9 +632,9 @@ fn report_markdown(
     let _ = writeln!(s, "## Failure modes\n");
     let _ = writeln!(
         s,
-        "| task | planner | outcomes | mean placement error (m) | mean end offset from the zone centre (x, y; m) | mean planner update (µs) |"
+        "| task | planner | outcomes | mean placement error (m) | mean end offset from the zone centre (x, y; m) | follower tracking, worst arm joint (mean RMS, rad) | mean planner update (µs) |"
     );
-    let _ = writeln!(s, "|---|---|---|---|---|---|");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|");
     for r in reports {
         let mut counts: Vec<(String, usize)> = Vec::new();
         for t in &r.results {
@@ -629,6 +648,7 @@ fn report_markdown(
         let err: f64 = r.results.iter().map(|t| t.placement_error_m).sum::<f64>() / n;
         let plan: f64 = r.results.iter().map(|t| t.plan_mean_us).sum::<f64>() / n;
         let offsets = mean_zone_offsets(&r.results);
+        let tracking = worst_tracking(&r.results);
         let model = Path::new(&r.model)
             .file_name()
             .map(|f| f.to_string_lossy().into_owned())
@@ -637,7 +657,7 @@ fn report_markdown(
             .unwrap_or_default();
         let _ = writeln!(
             s,
-            "| {} | {}{model} | {} | {err:.3} | {offsets} | {plan:.0} |",
+            "| {} | {}{model} | {} | {err:.3} | {offsets} | {tracking} | {plan:.0} |",
             r.task,
             r.planner,
             outcomes.join(", ")
@@ -670,7 +690,7 @@ fn report_markdown(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use host::eval::{TrialResult, ZoneOffset};
+    use host::eval::{JointTracking, TrialResult, ZoneOffset};
 
     fn trial(offsets: &[(&str, f64, f64)]) -> TrialResult {
         TrialResult {
@@ -697,5 +717,25 @@ mod tests {
             "block-a (+0.020, -0.030); block-b (+0.001, +0.010)"
         );
         assert_eq!(mean_zone_offsets(&[]), "");
+    }
+
+    #[test]
+    fn the_worst_tracked_joint_has_the_largest_mean_rms() {
+        let tracked = |rms: [f64; 2]| TrialResult {
+            tracking: ["joint1", "joint2"]
+                .iter()
+                .zip(rms)
+                .map(|(joint, rms_rad)| JointTracking {
+                    joint: joint.to_string(),
+                    rms_rad,
+                    max_rad: 2.0 * rms_rad,
+                })
+                .collect(),
+            ..TrialResult::pending(0, 0)
+        };
+        // joint2 is worse in one trial, joint1 on average.
+        let trials = [tracked([0.05, 0.01]), tracked([0.01, 0.02])];
+        assert_eq!(worst_tracking(&trials), "joint1 0.030");
+        assert_eq!(worst_tracking(&[]), "");
     }
 }
