@@ -3,7 +3,8 @@
 //! metres away and tripped OverCurrent on boards 5 and 7 started exactly so: a pad 12 mm
 //! inside the side face but 0.1 mm into the top was taken as a 242 N squeeze of a 60 g
 //! object), an opening gripper releases an object with no more kinetic energy than the pad
-//! springs held, and a dropped object comes to rest on the table.
+//! springs held, a held object's squeeze is internal (both pads alike, no push on the arm),
+//! and a dropped object comes to rest on the table.
 
 use hil_mock::task::Task;
 use hil_mock::world::{Arm, ContactKind, World};
@@ -197,6 +198,53 @@ fn an_opening_gripper_releases_with_no_more_energy_than_the_pads_held() {
     );
     assert!(opening_speed > 1.0, "a realistic opening speed");
     assert!(gained <= stored + 1e-6, "the release created energy");
+}
+
+#[test]
+fn a_held_object_squeezes_both_pads_alike_and_pushes_the_arm_nowhere() {
+    let (robot, mut task) = setup();
+    let g = robot.gripper_joint().expect("gripper");
+    let spec = robot.gripper.clone().expect("gripper section");
+    let [x, y] = task.objects[0].position;
+    task.operator.start = [x, y, 0.03];
+    let mut world = World::new(&robot, &task, 1).expect("world");
+    // 3 mm off the pads' centre line: one pad reaches it first and it is attached off centre.
+    let closing = world.gripper_pose(Arm::Follower).rotation * Vector3::x();
+    let mut p = world.objects()[0].position;
+    p += closing * 3e-3;
+    world.place_object(0, p);
+    let mut closed = world.start_positions().to_vec();
+    let mut lift = pose_at(&robot, &task, [x, y, 0.10]);
+    closed[g] = spec.closed_position;
+    lift[g] = spec.closed_position;
+    // Close (0.8 s), lift 7 cm (1 s), then hold still in the air for 0.5 s.
+    let (mut worst_pad_difference, mut worst_arm_torque): (f64, f64) = (0.0, 0.0);
+    for k in 0..2300 {
+        let s = ((k as f64 * DT - 0.8) / 1.0).clamp(0.0, 1.0);
+        let f = hold(&robot, &world, &lerp(&closed, &lift, s));
+        world.step(DT, &[], &f);
+        if k >= 1800 {
+            let o = &world.objects()[0];
+            assert!(o.grasped, "dropped at {} ms", k);
+            worst_pad_difference =
+                worst_pad_difference.max((o.grip_forces[0] - o.grip_forces[1]).abs());
+            let arm = world.external_torques(Arm::Follower);
+            for (i, t) in arm.iter().enumerate() {
+                if i != g {
+                    worst_arm_torque = worst_arm_torque.max(t.abs());
+                }
+            }
+        }
+    }
+    let o = &world.objects()[0];
+    println!(
+        "held 7 cm up: pad forces {:.3} / {:.3} N, largest pad difference {worst_pad_difference:.2e} N, \
+         largest contact torque on an arm joint {worst_arm_torque:.2e} N·m",
+        o.grip_forces[0], o.grip_forces[1]
+    );
+    assert!(o.grip_forces[0] > 0.0, "the pads must squeeze");
+    assert!(worst_pad_difference < 1e-9, "uneven squeeze");
+    assert!(worst_arm_torque < 1e-6, "the grip pushed the arm");
 }
 
 #[test]

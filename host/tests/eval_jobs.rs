@@ -78,14 +78,20 @@ fn trials_at_once_are_the_trials_one_at_a_time() {
         // And how closely each of the six arm joints (not the gripper) followed its command:
         // a moving follower never exactly, and never past the rig's 0.5 rad tracking trip.
         let tracking = t["tracking"].as_array().expect("tracking");
-        let joints: Vec<&str> = tracking.iter().map(|j| j["joint"].as_str().unwrap()).collect();
+        let joints: Vec<&str> = tracking
+            .iter()
+            .map(|j| j["joint"].as_str().unwrap())
+            .collect();
         assert_eq!(
             joints,
             ["joint1", "joint2", "joint4", "joint5", "joint6", "joint7"],
             "{t}"
         );
         for j in tracking {
-            let (rms, max) = (j["rms_rad"].as_f64().unwrap(), j["max_rad"].as_f64().unwrap());
+            let (rms, max) = (
+                j["rms_rad"].as_f64().unwrap(),
+                j["max_rad"].as_f64().unwrap(),
+            );
             assert!(rms > 0.0 && rms <= max && max < 0.5, "{j}");
         }
     }

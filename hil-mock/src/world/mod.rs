@@ -50,7 +50,7 @@ use thiserror::Error;
 use crate::task::Task;
 use arm::ArmBody;
 use gripper::GripperModel;
-use pad_contact::{pad_hit, Face};
+use pad_contact::{pad_hit, Face, PadHit};
 use rng::SeededRng;
 
 /// Which arm.
@@ -516,12 +516,22 @@ impl World {
                 pad_hit(&pads.b, -1.0, &centre, &half, pad_half),
             ];
             let touching = hits.iter().flatten().count() as f64;
-            let mut grip = [0.0f64; 2];
+            let mut pushes = [None, None];
             for (k, hit) in hits.iter().enumerate() {
                 let Some(hit) = hit else { continue };
                 let into_object = rot * hit.normal;
                 let sliding = obj.velocity - pad_velocity[k];
                 let force = pad_object_force(obj, hit.depth, &into_object, &sliding, touching, h);
+                pushes[k] = Some((hit, into_object, force));
+            }
+            if obj.grasped {
+                balance_held_squeeze(&mut pushes);
+            }
+            let mut grip = [0.0f64; 2];
+            for (k, push) in pushes.iter().enumerate() {
+                let Some((hit, _, force)) = push else {
+                    continue;
+                };
                 if hit.face == Face::Side {
                     grip[k] = force.normal;
                 }
@@ -694,6 +704,31 @@ fn series(a: f64, b: f64) -> f64 {
 struct PadForce {
     on_object: Vector3<f64>,
     normal: f64,
+}
+
+/// Makes the two pads' squeeze on a held object equal (their mean): a held object is free to
+/// slide along the closing axis between the pads, so it settles where both press alike, and
+/// the pair is internal to arm + object — it turns the gripper joint but pushes the arm
+/// nowhere. Without this, wherever the object sat when it was attached fixed unequal pad
+/// depths for the whole carry and the difference pushed the arm (7 N seen on a 60 g
+/// cylinder, lifting the follower 9 cm off its reference). Only a pair of side contacts is
+/// balanced; any other contact is left as computed.
+fn balance_held_squeeze(pushes: &mut [Option<(&PadHit, Vector3<f64>, PadForce)>; 2]) {
+    let [Some((a, into_a, fa)), Some((b, into_b, fb))] = pushes else {
+        return;
+    };
+    if a.face != Face::Side || b.face != Face::Side {
+        return;
+    }
+    let mean = 0.5 * (fa.normal + fb.normal);
+    *fa = PadForce {
+        on_object: *into_a * mean,
+        normal: mean,
+    };
+    *fb = PadForce {
+        on_object: *into_b * mean,
+        normal: mean,
+    };
 }
 
 /// The force of one pad on `obj` pressed `depth` (m) into it along the unit normal
