@@ -21,8 +21,10 @@
 //!   stored spring energy allows;
 //! - grasp: when both pads press and friction `μ·(F_A + F_B)` can carry the object's weight,
 //!   the object is attached to the gripper base (its mass and inertia merged into that link,
-//!   so gravity and inertial loads reach every joint); it slips off when `μ·(F_A + F_B)` falls
-//!   below its weight plus inertial load, or a pad lets go;
+//!   so gravity and inertial loads reach every joint) and both pads press it alike (as if it
+//!   slid along the closing axis to where the squeeze is even: the squeeze turns the gripper
+//!   joint but pushes the arm nowhere); it slips off when `μ·(F_A + F_B)` falls below its
+//!   weight plus inertial load, or a pad lets go;
 //! - objects: upright boxes/cylinders that translate (yaw stays), penalty contact with the
 //!   table (object and table stiffness in series) and exact Coulomb friction impulses,
 //!   integrated in four sub-steps per arm step. A grasped object pressed on the table passes
