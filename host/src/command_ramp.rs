@@ -3,7 +3,8 @@
 //! predicted state, reached one model period later — the time the prediction `L̂(k+1)` is
 //! for (`ramp`: no jump at each update, no lead of up to a model period).
 //!
-//! Measured on the committed right-to-left model (docs/demo-report, 40 ms model period, tuning
+//! Measured on the right-to-left model that docs/demo-report held before the rig's
+//! balanced-squeeze fix (9508a76; not re-measured since; 40 ms model period, tuning
 //! trials 5000–5009, AMD EPYC Zen 4): learning-based 10/10 with either hold, mean placement
 //! error 14.4 mm with `step` and 8.8 mm with `ramp`; playback-based 10/10 with either, 13.1
 //! and 6.7 mm, its reference slowed by the speed limit in 1,445 ticks per trial with `step`
