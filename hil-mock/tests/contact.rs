@@ -74,6 +74,28 @@ fn lerp(a: &[f64], b: &[f64], s: f64) -> Vec<f64> {
     a.iter().zip(b).map(|(x, y)| x + (y - x) * s).collect()
 }
 
+/// The follower at the object (gripper open, the object 3 mm off the pads' centre line, so one
+/// pad reaches it first, the squeeze is uneven at first and it is attached off centre), and
+/// the two references of a grasp: gripper closed there, and closed with the tool 10 cm up.
+/// Returns the robot, the gripper joint, the world, and those two poses.
+fn off_centre_grasp() -> (Robot, usize, World, Vec<f64>, Vec<f64>) {
+    let (robot, mut task) = setup();
+    let g = robot.gripper_joint().expect("gripper");
+    let spec = robot.gripper.clone().expect("gripper section");
+    let [x, y] = task.objects[0].position;
+    task.operator.start = [x, y, 0.03];
+    let mut world = World::new(&robot, &task, 1).expect("world");
+    let closing = world.gripper_pose(Arm::Follower).rotation * Vector3::x();
+    let mut p = world.objects()[0].position;
+    p += closing * 3e-3;
+    world.place_object(0, p);
+    let mut closed = world.start_positions().to_vec();
+    let mut lift = pose_at(&robot, &task, [x, y, 0.10]);
+    closed[g] = spec.closed_position;
+    lift[g] = spec.closed_position;
+    (robot, g, world, closed, lift)
+}
+
 #[test]
 fn a_half_closed_gripper_coming_down_on_the_top_does_not_throw_the_object() {
     let (robot, task) = setup();
@@ -129,22 +151,7 @@ fn a_half_closed_gripper_coming_down_on_the_top_does_not_throw_the_object() {
 
 #[test]
 fn an_opening_gripper_releases_with_no_more_energy_than_the_pads_held() {
-    let (robot, mut task) = setup();
-    let g = robot.gripper_joint().expect("gripper");
-    let spec = robot.gripper.clone().expect("gripper section");
-    let [x, y] = task.objects[0].position;
-    task.operator.start = [x, y, 0.03];
-    let mut world = World::new(&robot, &task, 1).expect("world");
-    // The object 3 mm off the pads' centre line, so the squeeze is uneven at first.
-    let closing = world.gripper_pose(Arm::Follower).rotation * Vector3::x();
-    let mut p = world.objects()[0].position;
-    p += closing * 3e-3;
-    world.place_object(0, p);
-    let grasp_pose = world.start_positions().to_vec();
-    let mut lift = pose_at(&robot, &task, [x, y, 0.10]);
-    let mut closed = grasp_pose.clone();
-    closed[g] = spec.closed_position;
-    lift[g] = spec.closed_position;
+    let (robot, g, mut world, closed, lift) = off_centre_grasp();
     // Close (0.8 s), lift 7 cm (1 s), settle (0.3 s).
     for k in 0..2100 {
         let s = ((k as f64 * DT - 0.8) / 1.0).clamp(0.0, 1.0);
@@ -157,7 +164,11 @@ fn an_opening_gripper_releases_with_no_more_energy_than_the_pads_held() {
     );
     // Open at the gripper's natural speed under its PD toward fully open.
     let mut open = lift.clone();
-    open[g] = spec.open_position;
+    open[g] = robot
+        .gripper
+        .as_ref()
+        .expect("gripper section")
+        .open_position;
     let mut stored = 0.0;
     let mut released_at = None;
     let mut horizontal_at_release = 0.0;
@@ -202,21 +213,7 @@ fn an_opening_gripper_releases_with_no_more_energy_than_the_pads_held() {
 
 #[test]
 fn a_held_object_squeezes_both_pads_alike_and_pushes_the_arm_nowhere() {
-    let (robot, mut task) = setup();
-    let g = robot.gripper_joint().expect("gripper");
-    let spec = robot.gripper.clone().expect("gripper section");
-    let [x, y] = task.objects[0].position;
-    task.operator.start = [x, y, 0.03];
-    let mut world = World::new(&robot, &task, 1).expect("world");
-    // 3 mm off the pads' centre line: one pad reaches it first and it is attached off centre.
-    let closing = world.gripper_pose(Arm::Follower).rotation * Vector3::x();
-    let mut p = world.objects()[0].position;
-    p += closing * 3e-3;
-    world.place_object(0, p);
-    let mut closed = world.start_positions().to_vec();
-    let mut lift = pose_at(&robot, &task, [x, y, 0.10]);
-    closed[g] = spec.closed_position;
-    lift[g] = spec.closed_position;
+    let (robot, g, mut world, closed, lift) = off_centre_grasp();
     // Close (0.8 s), lift 7 cm (1 s), then hold still in the air for 0.5 s.
     let (mut worst_pad_difference, mut worst_arm_torque): (f64, f64) = (0.0, 0.0);
     for k in 0..2300 {
